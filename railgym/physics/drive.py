@@ -1,0 +1,197 @@
+"""Torque-command drive: rotor-flux-oriented control (RFOC) with dq current PI loops.
+
+At each drive sample (period ``T_s``) the drive
+
+1. takes the rotor flux vector and the motor speed from its *flux source* (the plant's true state, or an
+   estimator: the kernel only sees numbers) and the measured stator currents;
+2. limits the torque command to ``min(T_max, P_max / |omega_m|)`` and sets the flux reference
+   ``psi* = psi_n min(1, omega_base / |omega_m|)`` (field weakening above base speed);
+3. computes ``i_d* = psi* / L_m`` (indirect flux control) and ``i_q* = T* / (3/2 n_p L_m/L_r |psi|)``,
+   limited so that ``|i*| <= I_max`` with the d axis given priority;
+4. runs PI current loops in the rotor-flux frame with decoupling feedforward. In that frame the stator
+   equations are (from eqs (6)-(9))::
+
+       sigma L_s di_d/dt = -R' i_d + omega_e sigma L_s i_q + L_m R_r / L_r^2 psi + u_d
+       sigma L_s di_q/dt = -R' i_q - omega_e sigma L_s i_d - n_p omega_m L_m / L_r psi + u_q
+
+   with ``R' = R_s + R_r L_m^2 / L_r^2``. The feedforward cancels the cross terms, leaving
+   ``sigma L_s di/dt = -R' i + u'``; the PI gains ``K_p = sigma L_s omega_c``, ``K_i = R' omega_c``
+   cancel its pole, so each loop closes with bandwidth ``omega_c`` (``current_bandwidth``);
+5. limits ``|u| <= V_dc / sqrt(3)`` (the linear range of space-vector modulation), with clamping
+   anti-windup (the integrators hold while the voltage saturates);
+6. rotates the voltage back to (alpha, beta) at the flux angle advanced by ``omega_e T_s / 2``, since the
+   voltage is held over the sample while the flux turns by ``omega_e T_s``.
+
+The voltage is held constant over each sample (the inverter's average model, no switching ripple).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from railgym._validation import check_positive, check_range
+from railgym.physics.motor import (
+    M_KT,
+    M_LM,
+    M_LR,
+    M_NP,
+    M_RR,
+    MOTOR_BLOCK_SIZE,
+    MotorParams,
+)
+
+D_TS, D_PSIN, D_IMAX, D_UMAX, D_TMAX, D_PMAX, D_WBASE, D_KP, D_KI, D_SLS = (
+    16, 17, 18, 19, 20, 21, 22, 23, 24, 25)
+DRIVE_VECTOR_SIZE = 26
+
+# Drive state: the two PI integrators [V], the applied torque reference [N m], the last |u|/u_max.
+DS_ID, DS_IQ, DS_TREF, DS_UMOD, DS_IDREF, DS_IQREF = 0, 1, 2, 3, 4, 5
+DRIVE_STATE_SIZE = 6
+
+
+@dataclass(frozen=True, kw_only=True)
+class TorqueDriveParams:
+    """RFOC torque drive, SI units.
+
+    | field | unit | meaning |
+    |---|---|---|
+    | motor | - | the drive's model of the motor (may differ from the plant's) |
+    | sample_period | s | control and voltage-hold period T_s |
+    | flux_ref | Wb | rated rotor flux psi_n |
+    | current_limit | A | stator current limit (peak, amplitude-invariant) |
+    | dc_link_voltage | V | DC-link voltage; |u| <= V_dc / sqrt(3) |
+    | torque_limit | N m | maximum torque at the motor shaft |
+    | power_limit | W | maximum mechanical power (torque limit P_max / |omega_m| above it) |
+    | base_speed | rad/s | motor speed above which the flux is weakened as 1/omega |
+    | current_bandwidth | rad/s | closed-loop bandwidth of the current loops |
+    """
+
+    motor: MotorParams
+    sample_period: float
+    flux_ref: float
+    current_limit: float
+    dc_link_voltage: float
+    torque_limit: float
+    power_limit: float
+    base_speed: float
+    current_bandwidth: float
+
+    def __post_init__(self) -> None:
+        owner = "TorqueDriveParams"
+        if not isinstance(self.motor, MotorParams):
+            raise ValueError(f"{owner}.motor must be a MotorParams, got {type(self.motor).__name__}")
+        for name in ("sample_period", "flux_ref", "current_limit", "dc_link_voltage", "torque_limit",
+                     "power_limit", "base_speed", "current_bandwidth"):
+            check_positive(owner, name, getattr(self, name))
+        check_range(owner, "sample_period", self.sample_period, 1e-6, 1e-2)
+        # A discrete PI loop closed above ~1/(2 T_s) is not stable with a one-sample hold.
+        check_range(owner, "current_bandwidth", self.current_bandwidth, 0.0, 0.5 / self.sample_period,
+                    lo_open=True)
+        i_mag = self.flux_ref / self.motor.l_m
+        if i_mag >= self.current_limit:
+            raise ValueError(
+                f"{owner}.current_limit must exceed the magnetising current flux_ref/l_m = {i_mag:.4g} A, "
+                f"got {self.current_limit}"
+            )
+
+    @property
+    def max_voltage(self) -> float:
+        return self.dc_link_voltage / math.sqrt(3.0)
+
+    def pack(self) -> np.ndarray:
+        m = self.motor
+        d = np.zeros(DRIVE_VECTOR_SIZE)
+        d[:MOTOR_BLOCK_SIZE] = m.pack(1.0, 0.0)  # the drive needs no mechanical constants
+        d[D_TS], d[D_PSIN], d[D_IMAX] = self.sample_period, self.flux_ref, self.current_limit
+        d[D_UMAX], d[D_TMAX], d[D_PMAX] = self.max_voltage, self.torque_limit, self.power_limit
+        d[D_WBASE] = self.base_speed
+        sls = m.sigma * m.l_s
+        r_eq = m.r_s + m.r_r * m.l_m**2 / m.l_r**2
+        d[D_KP], d[D_KI], d[D_SLS] = sls * self.current_bandwidth, r_eq * self.current_bandwidth, sls
+        return d
+
+    def torque_available(self, omega_m):
+        """The drive's torque limit ``min(T_max, P_max/|omega_m|)`` [N m] at motor speed ``omega_m``."""
+        w = np.abs(np.asarray(omega_m, dtype=float))
+        return np.minimum(self.torque_limit, self.power_limit / np.maximum(w, 1e-9))
+
+
+def new_drive_state() -> np.ndarray:
+    return np.zeros(DRIVE_STATE_SIZE)
+
+
+@nb.njit(cache=True)
+def drive_kernel(i_a, i_b, psi_a, psi_b, omega_m, t_cmd, d, state, u_out):
+    """One drive sample: write the held (alpha, beta) voltage into ``u_out``; update ``state``.
+
+    ``psi_a, psi_b, omega_m`` come from the flux source (true or estimated). Returns the applied torque
+    reference after the torque, power and current limits [N m].
+    """
+    psi_n = d[D_PSIN]
+    psi = math.hypot(psi_a, psi_b)
+    if psi > 1e-9:
+        c, s = psi_a / psi, psi_b / psi
+    else:
+        c, s = 1.0, 0.0
+    psi_f = max(psi, 0.05 * psi_n)  # guards the torque-to-current division during magnetisation
+    i_d = c * i_a + s * i_b
+    i_q = -s * i_a + c * i_b
+
+    w_abs = abs(omega_m)
+    psi_ref = psi_n
+    if w_abs > d[D_WBASE]:
+        psi_ref = psi_n * d[D_WBASE] / w_abs
+    t_lim = d[D_TMAX]
+    if w_abs * t_lim > d[D_PMAX]:
+        t_lim = d[D_PMAX] / w_abs
+    t_ref = min(max(t_cmd, -t_lim), t_lim)
+
+    lm, lr, n_p = d[M_LM], d[M_LR], d[M_NP]
+    i_max = d[D_IMAX]
+    id_ref = min(psi_ref / lm, i_max)
+    iq_ref = t_ref / (d[M_KT] * psi_f)
+    iq_max = math.sqrt(max(i_max * i_max - id_ref * id_ref, 0.0))
+    if iq_ref > iq_max:
+        iq_ref = iq_max
+    elif iq_ref < -iq_max:
+        iq_ref = -iq_max
+    t_ref = d[M_KT] * psi_f * iq_ref
+
+    w_r = n_p * omega_m
+    w_e = w_r + d[M_RR] * lm / lr * iq_ref / psi_f  # rotor electrical speed + slip frequency
+    sls = d[D_SLS]
+    e_d = id_ref - i_d
+    e_q = iq_ref - i_q
+    u_d = d[D_KP] * e_d + state[DS_ID] - w_e * sls * i_q - lm * d[M_RR] / (lr * lr) * psi
+    u_q = d[D_KP] * e_q + state[DS_IQ] + w_e * sls * i_d + w_r * lm / lr * psi
+    u_mag = math.hypot(u_d, u_q)
+    u_max = d[D_UMAX]
+    ts = d[D_TS]
+    if u_mag > u_max:
+        k = u_max / u_mag
+        u_d *= k
+        u_q *= k
+        # Clamping anti-windup: integrate only where it moves the voltage back inside the limit.
+        if e_d * u_d < 0.0:
+            state[DS_ID] += d[D_KI] * ts * e_d
+        if e_q * u_q < 0.0:
+            state[DS_IQ] += d[D_KI] * ts * e_q
+    else:
+        state[DS_ID] += d[D_KI] * ts * e_d
+        state[DS_IQ] += d[D_KI] * ts * e_q
+    state[DS_TREF] = t_ref
+    state[DS_UMOD] = u_mag / u_max
+    state[DS_IDREF] = id_ref
+    state[DS_IQREF] = iq_ref
+
+    th = 0.5 * w_e * ts
+    ca, sa = math.cos(th), math.sin(th)
+    cc = c * ca - s * sa
+    ss = s * ca + c * sa
+    u_out[0] = cc * u_d - ss * u_q
+    u_out[1] = ss * u_d + cc * u_q
+    return t_ref
