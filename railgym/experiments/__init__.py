@@ -1,0 +1,1 @@
+"""Experiments run by evaluate.py: each writes figures (PNG), trajectories (CSV) and a JSON summary."""
