@@ -160,17 +160,20 @@ def plant_advance_kernel(t, x, u_a, u_b, dt, p, r_starts, r_table, r_trans, r_ax
     k1, k2, k3, k4, xs = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
     ns = x.shape[0]
     for step in range(n):
-        ts = t + step * h
-        f1, s1 = plant_rhs_kernel(ts, x, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k1)
+        # The RHS depends on t only through a time-axis rail lookup. Hold that condition over the substep at
+        # its midpoint: a stage at t + h exactly on a schedule change (e.g. a sample boundary) would
+        # otherwise apply the next segment's condition to the preceding substep (an O(h) error).
+        tm = t + (step + 0.5) * h
+        f1, s1 = plant_rhs_kernel(tm, x, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k1)
         for i in range(ns):
             xs[i] = x[i] + 0.5 * h * k1[i]
-        f2, s2 = plant_rhs_kernel(ts + 0.5 * h, xs, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k2)
+        f2, s2 = plant_rhs_kernel(tm, xs, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k2)
         for i in range(ns):
             xs[i] = x[i] + 0.5 * h * k2[i]
-        f3, s3 = plant_rhs_kernel(ts + 0.5 * h, xs, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k3)
+        f3, s3 = plant_rhs_kernel(tm, xs, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k3)
         for i in range(ns):
             xs[i] = x[i] + h * k3[i]
-        f4, s4 = plant_rhs_kernel(ts + h, xs, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k4)
+        f4, s4 = plant_rhs_kernel(tm, xs, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k4)
         for i in range(ns):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         work[0] += h / 6.0 * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
