@@ -60,14 +60,32 @@ SQRT_2_3 = (2.0 / 3.0) ** 0.5
 
 
 @dataclass(frozen=True)
+class EstimatorSetup:
+    """Estimator tuning and current-sensor noise of a preset.
+
+    ``q_diag`` (6,) and ``r_diag`` (2,) are the diagonals of the discrete process and measurement noise
+    covariances for the state [i_sa, i_sb, psi_ra, psi_rb, omega_m, T_L] at the drive's sampling period;
+    ``sensor_noise_std`` [A] is the standard deviation of the simulated current-sensor noise (R's square
+    root, so the filter's R is the truth); ``p0_diag`` the initial covariance.
+    """
+
+    q_diag: tuple[float, ...]
+    r_diag: tuple[float, float]
+    sensor_noise_std: float
+    p0_diag: tuple[float, ...]
+
+
+@dataclass(frozen=True)
 class Preset:
-    """A complete parameter set: plant, torque drive, sinusoidal supply and a default rail schedule."""
+    """A complete parameter set: plant, torque drive, sinusoidal supply, a default rail schedule and the
+    estimator's tuning."""
 
     name: str
     plant: PlantParams
     drive: TorqueDriveParams
     supply: SupplyParams
     schedule: RailSchedule
+    estimator: EstimatorSetup
 
 
 def paper() -> Preset:
@@ -84,7 +102,14 @@ def paper() -> Preset:
         torque_limit=100.0, power_limit=10e3, base_speed=100.0, current_bandwidth=250.0,
     )
     supply = SupplyParams(amplitude=400.0 * SQRT_2_3, frequency=50.0, sample_period=1e-3)
-    return Preset("paper", plant, drive, supply, RailSchedule.paper())
+    # The paper's Q and R (Results section), its 1 ms sampling.
+    est = EstimatorSetup(
+        q_diag=tuple(v * 0.099 for v in (3.88e-7, 1.00e-12, 1.39e-16, 1.42e-16, 1.85e-10, 1.85e-3)),
+        r_diag=(3.39e-4 * 2, 3.39e-4 * 2),
+        sensor_noise_std=(3.39e-4 * 2) ** 0.5,
+        p0_diag=(1e-2, 1e-2, 1e-4, 1e-4, 1.0, 10.0),
+    )
+    return Preset("paper", plant, drive, supply, RailSchedule.paper(), est)
 
 
 def traction() -> Preset:
@@ -103,7 +128,15 @@ def traction() -> Preset:
         torque_limit=3600.0, power_limit=850e3, base_speed=320.0, current_bandwidth=2 * 3.141592653589793 * 150,
     )
     supply = SupplyParams(amplitude=1100.0 * SQRT_2_3, frequency=105.0, ramp_time=0.0, sample_period=2.5e-4)
-    return Preset("traction", plant, drive, supply, RailSchedule.paper())
+    # Current sensors: 2.6 A rms noise (0.26 % of the 1000 A limit, the paper's relative level); Q tuned
+    # for this machine at 4 kHz (see the README's estimator section for how).
+    est = EstimatorSetup(
+        q_diag=(1.0, 1.0, 1e-8, 1e-8, 1e-4, 50.0),
+        r_diag=(2.6**2, 2.6**2),
+        sensor_noise_std=2.6,
+        p0_diag=(10.0, 10.0, 1e-3, 1e-3, 1.0, 1e4),
+    )
+    return Preset("traction", plant, drive, supply, RailSchedule.paper(), est)
 
 
 PRESETS = {"paper": paper, "traction": traction}
