@@ -233,3 +233,45 @@ def peak(condition="dry", speed: float = 15.0, params: ContactParams | None = No
     if f[k] > f_star:
         xi_star, f_star = float(grid[k]), float(f[k])
     return xi_star, f_star
+
+
+@nb.njit(cache=True)
+def peak_kernel(v, v_reg, f_n, eps_coef, cond, max_creepage):
+    """(creepage at the peak, peak force) for traction at speed ``v``: golden-section search in log(xi).
+
+    Polach's curve is unimodal in xi > 0 (it rises, then falls once friction decays with slip speed, or
+    rises monotonically at very low speed, in which case ``max_creepage`` is returned). Agrees with
+    :func:`peak` to about 1e-6 relative in xi (tests/physics).
+    """
+    vref = max(abs(v), v_reg)
+    lo = math.log(1e-6)
+    hi = math.log(max_creepage)
+    g = 0.6180339887498949
+    a = hi - g * (hi - lo)
+    b = lo + g * (hi - lo)
+    xa = math.exp(a)
+    xb = math.exp(b)
+    fa = polach_kernel(xa, xa * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
+    fb = polach_kernel(xb, xb * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
+    for _ in range(60):
+        if fa < fb:
+            lo = a
+            a = b
+            fa = fb
+            b = lo + g * (hi - lo)
+            xb = math.exp(b)
+            fb = polach_kernel(xb, xb * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
+        else:
+            hi = b
+            b = a
+            fb = fa
+            a = hi - g * (hi - lo)
+            xa = math.exp(a)
+            fa = polach_kernel(xa, xa * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
+    x = math.exp(0.5 * (lo + hi))
+    xe = max_creepage
+    fe = polach_kernel(xe, xe * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
+    fx = polach_kernel(x, x * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
+    if fe > fx:
+        return xe, fe
+    return x, fx
