@@ -30,7 +30,8 @@
     0.0497 Ohm, L_s = L_r 23.9 mH, L_m 23.5 mH, J_m 0.77 kg m^2; synchronous speed 329.9 rad/s = a
     wheel surface speed of 14.95 m/s with n_i 7.5, r 0.34 m. Its equivalent-circuit breakdown torque at
     rated voltage and frequency is 2.88 kN m. Drive: 1000 A current limit, rated rotor flux 1.3 Wb,
-    torque limit 3.6 kN m, power limit 850 kW, 1800 V DC link, 4 kHz sampling. The available torque
+    torque limit 3.6 kN m, power limit 850 kW, 1800 V DC link, 2 kHz sampling (a high-power inverter's
+    rate; the paper samples at 1 kHz) with 80 Hz current-loop bandwidth. The available torque
     ``min(3600, 850e3 / omega_m)`` exceeds the dry adhesion limit ``2 r F_max(V) / n_i`` at the shaft by
     at least 20 % at every speed up to base speed (1.20 at standstill, where the limit tends to
     mu_0 F_N; 1.33 at 15 m/s: 2569 vs 1934 N m), which a test checks.
@@ -124,12 +125,12 @@ def traction() -> Preset:
         substep=1.25e-4,
     )
     drive = TorqueDriveParams(
-        motor=motor, sample_period=2.5e-4, flux_ref=1.3, current_limit=1000.0, dc_link_voltage=1800.0,
-        torque_limit=3600.0, power_limit=850e3, base_speed=320.0, current_bandwidth=2 * 3.141592653589793 * 150,
+        motor=motor, sample_period=5e-4, flux_ref=1.3, current_limit=1000.0, dc_link_voltage=1800.0,
+        torque_limit=3600.0, power_limit=850e3, base_speed=320.0, current_bandwidth=2 * 3.141592653589793 * 80,
     )
-    supply = SupplyParams(amplitude=1100.0 * SQRT_2_3, frequency=105.0, ramp_time=0.0, sample_period=2.5e-4)
+    supply = SupplyParams(amplitude=1100.0 * SQRT_2_3, frequency=105.0, ramp_time=0.0, sample_period=5e-4)
     # Current sensors: 2.6 A rms noise (0.26 % of the 1000 A limit, the paper's relative level); Q tuned
-    # for this machine at 4 kHz (see the README's estimator section for how).
+    # for this machine at 2 kHz (see the README's estimator section for how).
     est = EstimatorSetup(
         q_diag=(1.0, 1.0, 1e-8, 1e-8, 1e-4, 50.0),
         r_diag=(2.6**2, 2.6**2),

@@ -101,7 +101,7 @@ class PlantParams:
 # ----------------------------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def contact_force_kernel(x, p, cond):
     """(F_a per wheel [N], creepage, slip speed omega_w r - V [m/s]) for plant state ``x``."""
     ws = x[X_W] / p[P_NI] * p[P_R]
@@ -110,7 +110,7 @@ def contact_force_kernel(x, p, cond):
     return f, xi, ws - x[X_V]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def plant_rhs_kernel(t, x, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, out):
     """dX/dt into ``out``; returns (F_a, slip speed) for the work integrals."""
     key = t if r_axis == 0 else x[X_S]

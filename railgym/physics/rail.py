@@ -143,7 +143,7 @@ class RailSchedule:
         return self.segments[self.segment_index(key)].name
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def rail_lookup_kernel(starts, table, transition, key, out):
     """Write the Polach parameters at ``key`` into ``out`` (5,); returns the segment index."""
     n = starts.shape[0]

@@ -1,0 +1,95 @@
+"""Native vector env of ``railgym/ReAdhesion-v0``: N axles stepped in one batched compiled call.
+
+``gymnasium.make_vec("railgym/ReAdhesion-v0", num_envs=N, vectorization_mode="vector_entry_point",
+**options)`` builds it. It shares :class:`railgym.envs.core.EnvCore` and the compiled pipeline with the
+single env; sub-env ``i`` reset with seed ``s`` follows the same random streams as a single env reset with
+``s + i``, so the two agree step for step (a test). Autoreset: next step (``AutoresetMode.NEXT_STEP``):
+the step after an episode ends resets that sub-env, ignores its action and returns reward 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from railgym.envs.core import OBS_CLIP, EnvCore
+from railgym.envs.readhesion import ReAdhesionEnv, make_config, spawn_rngs
+
+
+class ReAdhesionVectorEnv(VectorEnv):
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs):
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError("the vector env does not render; use the single env (render_mode='rgb_array')")
+        self.config = make_config(kwargs)
+        self.num_envs = num_envs
+        self.core = EnvCore(num_envs, self.config)
+        dim = self.core.obs_dim_base * self.config.history
+        self.single_action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.single_observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (dim,), np.float32)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.render_mode = None
+        self._np_randoms = [seeding.np_random(None)[0] for _ in range(num_envs)]
+        self._sensor_rngs: list[np.random.Generator] | None = None
+        self._autoreset = np.zeros(num_envs, dtype=bool)
+        self.spec = None
+
+    def _reset_index(self, i: int, seed: int | None) -> None:
+        if seed is not None:
+            self._np_randoms[i], _ = seeding.np_random(seed)
+        scen_rng, sensor_rng = spawn_rngs(self._np_randoms[i])
+        self._sensor_rngs[i] = sensor_rng
+        self.core.reset_one(i, scen_rng, sensor_rng)
+
+    def reset(self, *, seed=None, options=None):
+        if options:
+            raise ValueError("ReAdhesionVectorEnv.reset takes no options")
+        if seed is None:
+            seeds = [None] * self.num_envs
+        elif isinstance(seed, int):
+            seeds = [seed + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"reset: {len(seeds)} seeds given for {self.num_envs} envs")
+        if self._sensor_rngs is None:
+            self._sensor_rngs = [None] * self.num_envs
+        for i, s in enumerate(seeds):
+            self._reset_index(i, s)
+        self._autoreset[:] = False
+        obs = self.core.observation(np.arange(self.num_envs))
+        return obs, {"scenario": np.array([s.name for s in self.core.scenarios])}
+
+    def step(self, actions):
+        if self._sensor_rngs is None:
+            raise RuntimeError("ReAdhesionVectorEnv: call reset() before step()")
+        a = np.asarray(actions, dtype=float).reshape(self.num_envs, -1)
+        if a.shape[1] != 1:
+            raise ValueError(f"actions must have shape ({self.num_envs}, 1), got {np.shape(actions)}")
+        a = a[:, 0].copy()
+        resetting = self._autoreset.copy()
+        a[resetting] = 0.0  # ignored: these sub-envs are reset after the batched step
+        obs, reward, term, trunc = self.core.step(a, self._sensor_rngs)
+        info = self.core.info_batch()
+        if resetting.any():
+            for i in np.flatnonzero(resetting):
+                self._reset_index(int(i), None)
+            obs = self.core.observation(np.arange(self.num_envs))
+            reward = np.where(resetting, 0.0, reward)
+            term = np.where(resetting, False, term)
+            trunc = np.where(resetting, False, trunc)
+        self._autoreset = term | trunc
+        return obs, reward, term, trunc, info
+
+    def close_extras(self, **kwargs):
+        pass
+
+
+__all__ = ["ReAdhesionVectorEnv", "ReAdhesionEnv"]
