@@ -17,8 +17,9 @@ At each drive sample (period ``T_s``) the drive
    with ``R' = R_s + R_r L_m^2 / L_r^2``. The feedforward cancels the cross terms, leaving
    ``sigma L_s di/dt = -R' i + u'``; the PI gains ``K_p = sigma L_s omega_c``, ``K_i = R' omega_c``
    cancel its pole, so each loop closes with bandwidth ``omega_c`` (``current_bandwidth``);
-5. limits ``|u| <= V_dc / sqrt(3)`` (the linear range of space-vector modulation), with clamping
-   anti-windup (the integrators hold while the voltage saturates);
+5. limits ``|u| <= V_dc / sqrt(3)`` (the linear range of space-vector modulation), the d axis (flux) first
+   and the q axis (torque) with the remaining voltage, with clamping anti-windup (a clipped axis's
+   integrator holds while it saturates);
 6. rotates the voltage back to (alpha, beta) at the flux angle advanced by ``omega_e T_s / 2``, since the
    voltage is held over the sample while the flux turns by ``omega_e T_s``.
 
@@ -172,13 +173,20 @@ def drive_kernel(i_a, i_b, psi_a, psi_b, omega_m, t_cmd, d, state, u_out):
     u_max = d[D_UMAX]
     ts = d[D_TS]
     if u_mag > u_max:
-        k = u_max / u_mag
-        u_d *= k
-        u_q *= k
-        # Clamping anti-windup: integrate only where it moves the voltage back inside the limit.
-        if e_d * u_d < 0.0:
+        # The d axis (flux) keeps its voltage, the q axis (torque) gets what is left. Scaling both would
+        # starve the d-axis decoupling: i_d and the flux then rise, the back-EMF eats the voltage and
+        # the drive locks up voltage-saturated at a fraction of the commanded torque.
+        sat_d = abs(u_d) > u_max
+        if sat_d:
+            u_d = math.copysign(u_max, u_d)
+        uq_max = math.sqrt(max(u_max * u_max - u_d * u_d, 0.0))
+        sat_q = abs(u_q) > uq_max
+        if sat_q:
+            u_q = math.copysign(uq_max, u_q)
+        # Clamping anti-windup: a clipped axis integrates only where it moves its voltage back inside.
+        if not sat_d or e_d * u_d < 0.0:
             state[DS_ID] += d[D_KI] * ts * e_d
-        if e_q * u_q < 0.0:
+        if not sat_q or e_q * u_q < 0.0:
             state[DS_IQ] += d[D_KI] * ts * e_q
     else:
         state[DS_ID] += d[D_KI] * ts * e_d
