@@ -129,10 +129,13 @@ def traction() -> Preset:
         torque_limit=3600.0, power_limit=850e3, base_speed=320.0, current_bandwidth=2 * 3.141592653589793 * 80,
     )
     supply = SupplyParams(amplitude=1100.0 * SQRT_2_3, frequency=105.0, ramp_time=0.0, sample_period=5e-4)
-    # Current sensors: 2.6 A rms noise (0.26 % of the 1000 A limit, the paper's relative level); Q tuned
-    # for this machine at 2 kHz (see the README's estimator section for how).
+    # Current sensors: 2.6 A rms noise (0.26 % of the 1000 A limit, the paper's relative level). Q was
+    # tuned at 2 kHz on the dry_to_very_low scenario by a grid over the T_L, speed and current entries
+    # (q_TL 10..1e4, q_w 1e-4..1, q_i 1..10): q_TL = 10 N^2 m^2 per sample gave the lowest T_L error both in
+    # steady state (about 2 N m mean absolute) and through the slip (the estimate follows a 1.6 kN m
+    # collapse of T_L within about 30 ms); larger q_TL only adds noise.
     est = EstimatorSetup(
-        q_diag=(1.0, 1.0, 1e-8, 1e-8, 1e-4, 50.0),
+        q_diag=(10.0, 10.0, 1e-8, 1e-8, 1e-2, 10.0),
         r_diag=(2.6**2, 2.6**2),
         sensor_noise_std=2.6,
         p0_diag=(10.0, 10.0, 1e-3, 1e-3, 1.0, 1e4),
