@@ -213,6 +213,10 @@ def peak(condition="dry", speed: float = 15.0, params: ContactParams | None = No
 
     The search covers ``(0, max_creepage]``. Where the force still rises at ``max_creepage`` (at very low
     speed friction hardly falls with creepage, so there is no interior peak), that end is returned.
+
+    The peak is the *first* local maximum, the end of the rising (stable) branch, not the global maximum:
+    past the peak the curve falls and then rises again towards ``D mu_0 F_N`` (eq. 20 with mu -> D mu_0),
+    which with the paper's dry set (D = 0.6) exceeds the peak within xi <= 1 above about 27 m/s.
     """
     params = params or ContactParams.paper()
     c = _condition(condition)
@@ -221,10 +225,11 @@ def peak(condition="dry", speed: float = 15.0, params: ContactParams | None = No
     def neg(x):
         return -polach_force(x, speed, c, params)
 
-    # Coarse log grid, then a bounded refinement around the best grid point.
+    # Coarse log grid, then a bounded refinement around the first grid point where the force falls.
     grid = np.geomspace(1e-6, max_creepage, 400)
     f = polach_force(grid, speed, c, params)
-    k = int(np.argmax(f))
+    down = np.flatnonzero(np.diff(f) < 0.0)
+    k = int(down[0]) if down.size else grid.size - 1
     lo = grid[max(k - 1, 0)]
     hi = grid[min(k + 1, grid.size - 1)]
     res = minimize_scalar(neg, bounds=(lo, hi), method="bounded", options={"xatol": 1e-12 + 1e-9 * hi})
@@ -237,15 +242,29 @@ def peak(condition="dry", speed: float = 15.0, params: ContactParams | None = No
 
 @nb.njit(cache=True)
 def peak_kernel(v, v_reg, f_n, eps_coef, cond, max_creepage):
-    """(creepage at the peak, peak force) for traction at speed ``v``: golden-section search in log(xi).
+    """(creepage at the peak, peak force) for traction at speed ``v``: the first local maximum, as :func:`peak`.
 
-    Polach's curve is unimodal in xi > 0 (it rises, then falls once friction decays with slip speed, or
-    rises monotonically at very low speed, in which case ``max_creepage`` is returned). Agrees with
-    :func:`peak` to about 1e-6 relative in xi (tests/physics).
+    A coarse log grid finds the first creepage where the force falls (the curve is not unimodal: past the
+    peak it falls and then rises again towards ``D mu_0 F_N``, see :func:`peak`); a golden-section search
+    in log(xi) then refines the bracketing cells. Where the force still rises at ``max_creepage`` (very low
+    speed), that end is returned. Agrees with :func:`peak` to about 1e-6 relative in xi (tests/physics).
     """
     vref = max(abs(v), v_reg)
-    lo = math.log(1e-6)
-    hi = math.log(max_creepage)
+    lo0 = math.log(1e-6)
+    n = 128  # log-grid ratio about 1.12 for max_creepage ~ 1; resolves the dry peak up to 35 m/s, where it vanishes
+    step = (math.log(max_creepage) - lo0) / (n - 1)
+    k = n - 1
+    f_prev = polach_kernel(1e-6, 1e-6 * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
+    for j in range(1, n):
+        xj = math.exp(lo0 + j * step)
+        fj = polach_kernel(xj, xj * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
+        if fj < f_prev:
+            k = j - 1
+            break
+        f_prev = fj
+    # Bracket the first local maximum by its neighbouring grid cells (the last cell if the force never falls).
+    lo = lo0 + max(k - 1, 0) * step
+    hi = lo0 + min(k + 1, n - 1) * step
     g = 0.6180339887498949
     a = hi - g * (hi - lo)
     b = lo + g * (hi - lo)
@@ -253,7 +272,7 @@ def peak_kernel(v, v_reg, f_n, eps_coef, cond, max_creepage):
     xb = math.exp(b)
     fa = polach_kernel(xa, xa * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
     fb = polach_kernel(xb, xb * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
-    for _ in range(60):
+    for _ in range(45):
         if fa < fb:
             lo = a
             a = b
@@ -269,9 +288,10 @@ def peak_kernel(v, v_reg, f_n, eps_coef, cond, max_creepage):
             xa = math.exp(a)
             fa = polach_kernel(xa, xa * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
     x = math.exp(0.5 * (lo + hi))
-    xe = max_creepage
-    fe = polach_kernel(xe, xe * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
     fx = polach_kernel(x, x * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
-    if fe > fx:
-        return xe, fe
+    if k == n - 1:  # still rising at max_creepage
+        xe = max_creepage
+        fe = polach_kernel(xe, xe * vref, f_n, eps_coef, cond[0], cond[1], cond[2], cond[3], cond[4])
+        if fe > fx:
+            return xe, fe
     return x, fx
