@@ -1,0 +1,1 @@
+"""Re-adhesion controllers with the stable-baselines3 predictor protocol (baselines and RL policies)."""

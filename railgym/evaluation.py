@@ -1,0 +1,140 @@
+"""One evaluator for every controller: run an episode, record the truth, compute the benchmark metrics.
+
+A controller is anything with the stable-baselines3 predictor protocol
+``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``: the baselines
+of ``agents/`` and SB3 policies (through :class:`agents.rl.SB3Policy`) alike.
+
+Metrics of one episode (:func:`episode_metrics`), from the per-step ``info`` truth:
+
+| key | unit | definition |
+|---|---|---|
+| utilisation | - | eta = sum(F_mean dt) / sum(min(F_demand, F_peak) dt), achieved / achievable (1 = limit) |
+| time_past_peak_frac | - | time with the creepage beyond the adhesion peak's / episode time |
+| max_creepage | - | maximum creepage |
+| max_slip_speed_mps | m/s | maximum slip speed omega_w r - V |
+| recovery_time_s | s | mean time from an adhesion drop to recovery (below) |
+| n_adhesion_drops | - | number of such drops |
+| traction_lost_ns | N s | 2 wheels x sum(max(F_target - F_mean, 0) dt): tractive effort lost |
+| wear_energy_j | J | sum of F_a x slip speed x dt over both wheels (a wear proxy) |
+| torque_rms_nm | N m | RMS of the drive's torque reference |
+| torque_rate_rms_nmps | N m/s | RMS of its rate of change |
+| adhesion_force_rmse_n | N | RMS error of the estimated adhesion force |
+| terminated | - | the episode ended in runaway slip |
+| duration_s | s | simulated time |
+
+An adhesion drop is a fall of the peak force by at least 20 % within 0.5 s; the axle has recovered when
+the creepage is back left of the peak and F_mean >= 0.9 F_target for 0.2 s. An unrecovered drop counts
+the rest of the episode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+TRACE_KEYS = ("time_s", "creepage", "peak_creepage", "max_creepage_step", "slip_speed_mps", "adhesion_force_n",
+              "adhesion_force_mean_n", "adhesion_force_est_n", "peak_force_n", "peak_force_mean_n",
+              "demand_force_n", "target_force_n", "torque_cmd_nm", "torque_ref_nm", "vehicle_speed_mps",
+              "time_past_peak_s", "wear_increment_j", "mu_0", "motor_speed_radps", "motor_speed_est_radps",
+              "load_torque_nm", "load_torque_est_nm")
+
+DROP_FRACTION = 0.2
+DROP_WINDOW_S = 0.5
+RECOVERED_HOLD_S = 0.2
+RECOVERED_FORCE_FRACTION = 0.9
+
+
+@dataclass
+class Episode:
+    """One evaluated episode: its record (metrics and labels) and the per-step trace."""
+
+    record: dict
+    trace: dict[str, np.ndarray]
+
+
+def run_episode(controller, env: gym.Env, seed: int, scenario=None, max_steps: int | None = None) -> Episode:
+    """Run ``controller`` on ``env`` from ``reset(seed=seed)`` (optionally ``options={"scenario": ...}``)."""
+    options = {"scenario": scenario} if scenario is not None else None
+    obs, info0 = env.reset(seed=seed, options=options)
+    state = None
+    start = np.array([True])
+    trace: dict[str, list] = {k: [] for k in TRACE_KEYS}
+    n = 0
+    terminated = False
+    while True:
+        action, state = controller.predict(obs[None, :], state=state, episode_start=start, deterministic=True)
+        start = np.array([False])
+        obs, _, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32).reshape(-1))
+        for k in TRACE_KEYS:
+            trace[k].append(info[k])
+        n += 1
+        if terminated or truncated or (max_steps is not None and n >= max_steps):
+            break
+    arrays = {k: np.asarray(v, dtype=float) for k, v in trace.items()}
+    dt = env.unwrapped.core.dt
+    record = {"scenario": info0["scenario"], "seed": int(seed)}
+    record.update(episode_metrics(arrays, dt, terminated=bool(terminated)))
+    return Episode(record, arrays)
+
+
+def _adhesion_drops(t: np.ndarray, f_peak: np.ndarray) -> list[int]:
+    """Indices where the peak force has fallen by >= DROP_FRACTION within DROP_WINDOW_S (one per drop)."""
+    drops = []
+    if t.size < 2:
+        return drops
+    dt = t[1] - t[0]
+    lag = max(1, int(round(DROP_WINDOW_S / dt)))
+    k = lag
+    while k < t.size:
+        ref = f_peak[k - lag:k].max()
+        if ref > 0 and f_peak[k] <= (1.0 - DROP_FRACTION) * ref:
+            drops.append(k)
+            k += lag  # the same drop is not counted twice
+        else:
+            k += 1
+    return drops
+
+
+def episode_metrics(tr: dict[str, np.ndarray], dt: float, terminated: bool = False) -> dict:
+    """The metrics of the module doc from a trace (arrays per step, step length ``dt``)."""
+    t = tr["time_s"]
+    n = t.size
+    f_mean = tr["adhesion_force_mean_n"]
+    f_achievable = np.minimum(tr["demand_force_n"], tr["peak_force_mean_n"])
+    f_target = tr["target_force_n"]
+    denom = np.sum(np.maximum(f_achievable, 0.0)) * dt
+    utilisation = float(np.sum(f_mean) * dt / denom) if denom > 0 else float("nan")
+    past = float(np.sum(tr["time_past_peak_s"]) / (n * dt)) if n else 0.0
+    # Recovery after adhesion drops.
+    hold = max(1, int(round(RECOVERED_HOLD_S / dt)))
+    ok = (np.abs(tr["creepage"]) <= tr["peak_creepage"]) & (f_mean >= RECOVERED_FORCE_FRACTION * f_target)
+    recoveries = []
+    for k in _adhesion_drops(t, tr["peak_force_n"]):
+        rec = None
+        run = 0
+        for j in range(k, n):
+            run = run + 1 if ok[j] else 0
+            if run >= hold:
+                rec = (j - hold + 1 - k) * dt
+                break
+        recoveries.append((n - k) * dt if rec is None else rec)
+    torque = tr["torque_ref_nm"]
+    rate = np.diff(torque) / dt if n > 1 else np.zeros(1)
+    f_err = tr["adhesion_force_est_n"] - tr["adhesion_force_n"]
+    return {
+        "utilisation": utilisation,
+        "time_past_peak_frac": past,
+        "max_creepage": float(np.max(np.abs(tr["creepage"]))) if n else 0.0,
+        "max_slip_speed_mps": float(np.max(np.abs(tr["slip_speed_mps"]))) if n else 0.0,
+        "recovery_time_s": float(np.mean(recoveries)) if recoveries else 0.0,
+        "n_adhesion_drops": len(recoveries),
+        "traction_lost_ns": float(2.0 * np.sum(np.maximum(f_target - f_mean, 0.0)) * dt),
+        "wear_energy_j": float(np.sum(tr["wear_increment_j"])),
+        "torque_rms_nm": float(np.sqrt(np.mean(torque**2))) if n else 0.0,
+        "torque_rate_rms_nmps": float(np.sqrt(np.mean(rate**2))),
+        "adhesion_force_rmse_n": float(np.sqrt(np.mean(f_err**2))) if n else 0.0,
+        "terminated": bool(terminated),
+        "duration_s": float(n * dt),
+    }
