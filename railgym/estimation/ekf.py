@@ -1,0 +1,286 @@
+"""Extended Kalman filter on the six-state motor model: paper eqs (24)-(33).
+
+One filter step (``ekf_step_kernel``), for a sample ``[t_k, t_k + T_s]`` over which the inverter held
+the voltage ``u_k``, with the currents ``z_k`` measured at the sample's end:
+
+    x- = f(x, u_k)                       (31)  one RK4 (default) or Euler step, ``railgym.estimation.model``
+    F  = df/dx at the previous estimate  (28)  exact derivative of the discrete map
+    P- = F P F^T + Q                     (29)  additive process noise, W_k = I
+    S  = H P- H^T + R,  K = P- H^T S^-1  (30)  H = [I_2 0], V_k = I; S inverted in closed form (2 x 2)
+    x  = x- + K (z_k - H x-)             (32)
+    P  = (I - K H) P- (I - K H)^T + K R K^T      Joseph form of (33), then symmetrised
+
+The Joseph form is used instead of the printed ``P = (I - K H) P-`` because it stays symmetric positive
+semi-definite under rounding and for any gain; the paper's Q spans 1e-17 (fluxes) to 1e-4 (load
+torque), where the short form loses definiteness. After the update a Cholesky factorisation checks
+that P is positive definite; it reports failure instead of raising, and the step then applies the
+recovery rule:
+
+* if the update produced non-finite numbers (or a non-positive innovation determinant), the
+  measurement is dropped: ``x <- x-`` and ``P <- P-`` (or, if the prediction itself is not finite, the
+  previous estimate is held, ``x <- x``, ``P <- P + Q``);
+* a covariance that is still not positive definite is repaired by
+  ``railgym.estimation._linalg.repair_covariance_kernel`` (symmetric part, correlation-eigenvalue
+  floor; see there).
+
+Each recovery sets the step's flag and is counted (``EKF.recoveries``); a run of 10^6 steps therefore
+never stops on a bad covariance (tests/estimation/test_robustness.py forces one).
+
+Kernels (numba, ``cache=True``, callable from other njit code; ``x`` (6,), ``P`` (6, 6) updated in place,
+``m`` the packed motor block ``MotorParams.pack(j_eqv, c_v)``, ``Q`` (6, 6), ``R`` (2, 2), ``ts`` [s],
+``disc`` 0 = euler, 1 = rk4):
+
+* ``ekf_step_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, diag) -> int``; ``diag`` (4,) receives
+  ``[NIS, trace(P), recovered (0.0/1.0), log-likelihood]`` with NIS the normalised innovation squared
+  ``y^T S^-1 y`` and the log-likelihood ``log N(y; 0, S)``; both are set to 0.0 on a recovered step whose
+  innovation was not finite, so that ``diag`` is always finite. Returns 1 if it recovered, else 0.
+* ``ekf_step_work_kernel(..., diag, work)``: the same with a caller-owned ``work`` array
+  (``new_work()``), allocation-free; the loops below use it.
+* ``ekf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, DIAG) -> int``: N independent filters
+  (``X`` (N, 6), ``P`` (N, 6, 6), ``U``, ``Z`` (N, 2), ``DIAG`` (N, 4)); returns the number of
+  filters that recovered. Threads (numba ``prange``) are used from ``PARALLEL_MIN_BATCH`` filters on;
+  below that a plain loop is faster (measured in benchmarks/bench_estimators.py).
+* ``ekf_run_kernel(x, P, u_seq, z_seq, m, Q, R, ts, disc, x_hat_seq, p_diag_seq, diag_seq, diag) -> int``:
+  a whole recorded sequence (``u_seq``, ``z_seq`` (n, 2)) in one call, ``x_hat_seq`` (n, 6) written;
+  ``p_diag_seq`` (n, 6) and ``diag_seq`` (n, 4) are written only if they have n rows (pass
+  ``np.empty((0, 6))`` / ``np.empty((0, 4))`` to skip); ``diag`` (4,) receives the last step's
+  diagnostics. Returns the number of recovered steps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from railgym.estimation._filter import FilterBase
+from railgym.estimation._linalg import (
+    all_finite_kernel,
+    chol_kernel,
+    repair_covariance_kernel,
+    symmetrise_kernel,
+    vec_finite_kernel,
+)
+from railgym.estimation.model import MODEL_WORK_ROWS, N_X, model_step_jacobian_kernel
+
+LOG_2PI = math.log(2.0 * math.pi)
+PARALLEL_MIN_BATCH = 64
+_BATCH_CHUNKS = 16  # work arrays per batched call (threads take chunks; a constant keeps it cacheable)
+
+# Rows of the EKF work array (each row has 6 entries).
+_X0, _XP, _K0, _K1, _DV = 0, 1, 2, 3, 4
+_F, _PP, _M, _PS, _C, _V, _L, _MW = 6, 12, 18, 24, 30, 36, 42, 48
+EKF_WORK_ROWS = _MW + MODEL_WORK_ROWS
+
+
+def new_work() -> np.ndarray:
+    """A work array for ``ekf_step_work_kernel``."""
+    return np.zeros((EKF_WORK_ROWS, N_X))
+
+
+@nb.njit(cache=True)
+def ekf_step_work_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, diag, work):
+    """One EKF step (predict over the sample with ``u`` held, update with ``z`` at its end), in place."""
+    n = N_X
+    xs, xp, k0, k1, dv = work[_X0], work[_XP], work[_K0], work[_K1], work[_DV]
+    F = work[_F:_F + n]
+    Pp = work[_PP:_PP + n]
+    M = work[_M:_M + n]
+    Ps = work[_PS:_PS + n]
+    C = work[_C:_C + n]
+    V = work[_V:_V + n]
+    L = work[_L:_L + n]
+    mw = work[_MW:_MW + MODEL_WORK_ROWS]
+    for i in range(n):
+        xs[i] = x[i]
+        for j in range(n):
+            Ps[i, j] = P[i, j]
+
+    # Predict: (31), (28), (29).
+    model_step_jacobian_kernel(x, u_a, u_b, m, ts, disc, xp, F, mw)
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(n):
+                s += F[i, k] * P[k, j]
+            M[i, j] = s
+    for i in range(n):
+        for j in range(i, n):
+            s = 0.0
+            for k in range(n):
+                s += M[i, k] * F[j, k]
+            s += Q[i, j]
+            Pp[i, j] = s
+            Pp[j, i] = s
+
+    # Update: (30), (32), Joseph form of (33).
+    s00 = Pp[0, 0] + R[0, 0]
+    s01 = Pp[0, 1] + R[0, 1]
+    s10 = Pp[1, 0] + R[1, 0]
+    s11 = Pp[1, 1] + R[1, 1]
+    det = s00 * s11 - s01 * s10
+    y0 = z_a - xp[0]
+    y1 = z_b - xp[1]
+    ok = det > 0.0 and math.isfinite(det)
+    nis = 0.0
+    ll = 0.0
+    if ok:
+        i00 = s11 / det
+        i01 = -s01 / det
+        i10 = -s10 / det
+        i11 = s00 / det
+        for i in range(n):
+            k0[i] = Pp[i, 0] * i00 + Pp[i, 1] * i10
+            k1[i] = Pp[i, 0] * i01 + Pp[i, 1] * i11
+            x[i] = xp[i] + k0[i] * y0 + k1[i] * y1
+        nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i10 * y0 + i11 * y1)
+        ll = -0.5 * (nis + math.log(det)) - LOG_2PI
+        for i in range(n):
+            for j in range(n):
+                M[i, j] = Pp[i, j] - k0[i] * Pp[0, j] - k1[i] * Pp[1, j]
+        r00, r01, r10, r11 = R[0, 0], R[0, 1], R[1, 0], R[1, 1]
+        for i in range(n):
+            for j in range(n):
+                krk = k0[i] * (r00 * k0[j] + r01 * k1[j]) + k1[i] * (r10 * k0[j] + r11 * k1[j])
+                P[i, j] = M[i, j] - M[i, 0] * k0[j] - M[i, 1] * k1[j] + krk
+        symmetrise_kernel(P, n)
+
+    # Positive-definiteness check and recovery (module doc).
+    recovered = 0
+    if not (ok and vec_finite_kernel(x, n) and all_finite_kernel(P, n) and chol_kernel(P, L, n)):
+        recovered = 1
+        if not (ok and vec_finite_kernel(x, n) and all_finite_kernel(P, n)):
+            if vec_finite_kernel(xp, n) and all_finite_kernel(Pp, n):
+                for i in range(n):
+                    x[i] = xp[i]
+                    for j in range(n):
+                        P[i, j] = Pp[i, j]
+            else:
+                for i in range(n):
+                    x[i] = xs[i] if math.isfinite(xs[i]) else 0.0
+                    for j in range(n):
+                        P[i, j] = Ps[i, j] + Q[i, j]
+                symmetrise_kernel(P, n)
+        if not (all_finite_kernel(P, n) and chol_kernel(P, L, n)):
+            repair_covariance_kernel(P, Q, n, C, V, L, dv)
+    if not (math.isfinite(nis) and math.isfinite(ll)):
+        nis = 0.0
+        ll = 0.0
+    tr = 0.0
+    for i in range(n):
+        tr += P[i, i]
+    diag[0] = nis
+    diag[1] = tr
+    diag[2] = float(recovered)
+    diag[3] = ll
+    return recovered
+
+
+@nb.njit(cache=True)
+def ekf_step_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, diag):
+    """One EKF step; see the module doc. Allocates its work array (use ``ekf_step_work_kernel`` in loops)."""
+    work = np.empty((EKF_WORK_ROWS, N_X))
+    return ekf_step_work_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, diag, work)
+
+
+@nb.njit(cache=True)
+def _ekf_batch_serial(X, P, U, Z, m, Q, R, ts, disc, DIAG):
+    work = np.empty((EKF_WORK_ROWS, N_X))
+    rec = 0
+    for i in range(X.shape[0]):
+        rec += ekf_step_work_kernel(X[i], P[i], U[i, 0], U[i, 1], Z[i, 0], Z[i, 1], m, Q, R, ts, disc,
+                                    DIAG[i], work)
+    return rec
+
+
+@nb.njit(cache=True, parallel=True)
+def _ekf_batch_parallel(X, P, U, Z, m, Q, R, ts, disc, DIAG):
+    nf = X.shape[0]
+    nchunks = min(nf, _BATCH_CHUNKS)
+    rec = 0
+    for c in nb.prange(nchunks):
+        work = np.empty((EKF_WORK_ROWS, N_X))
+        lo = c * nf // nchunks
+        hi = (c + 1) * nf // nchunks
+        cnt = 0
+        for i in range(lo, hi):
+            cnt += ekf_step_work_kernel(X[i], P[i], U[i, 0], U[i, 1], Z[i, 0], Z[i, 1], m, Q, R, ts, disc,
+                                        DIAG[i], work)
+        rec += cnt
+    return rec
+
+
+@nb.njit(cache=True)
+def ekf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, DIAG):
+    """One step of N independent EKFs (same model, Q, R); returns how many recovered."""
+    if X.shape[0] >= PARALLEL_MIN_BATCH:
+        return _ekf_batch_parallel(X, P, U, Z, m, Q, R, ts, disc, DIAG)
+    return _ekf_batch_serial(X, P, U, Z, m, Q, R, ts, disc, DIAG)
+
+
+@nb.njit(cache=True)
+def ekf_run_kernel(x, P, u_seq, z_seq, m, Q, R, ts, disc, x_hat_seq, p_diag_seq, diag_seq, diag):
+    """Filter a recorded sequence in one call; ``x``, ``P`` end at the final estimate, ``diag`` (4,) holds
+    the last step's diagnostics."""
+    n = u_seq.shape[0]
+    work = np.empty((EKF_WORK_ROWS, N_X))
+    write_p = p_diag_seq.shape[0] >= n
+    write_d = diag_seq.shape[0] >= n
+    rec = 0
+    for k in range(n):
+        rec += ekf_step_work_kernel(x, P, u_seq[k, 0], u_seq[k, 1], z_seq[k, 0], z_seq[k, 1], m, Q, R, ts, disc,
+                                    diag, work)
+        for i in range(N_X):
+            x_hat_seq[k, i] = x[i]
+        if write_p:
+            for i in range(N_X):
+                p_diag_seq[k, i] = P[i, i]
+        if write_d:
+            for i in range(4):
+                diag_seq[k, i] = diag[i]
+    return rec
+
+
+class EKF(FilterBase):
+    """Extended Kalman filter on the six-state motor model, paper eqs (24)-(33).
+
+    Parameters
+    ----------
+    motor : MotorParams or dict, optional
+        The filter's motor model (default ``MotorParams.paper()``).
+    j_eqv, c_v : float, optional
+        Equivalent inertia [kg m^2] and viscous friction [N m s/rad] at the motor shaft (default
+        ``DrivetrainParams.paper()``: 0.07, 0.015).
+    Q : ndarray (6, 6), optional
+        Process-noise covariance per sample (default ``PAPER_Q``, the paper's Results section).
+    R : ndarray (2, 2), optional
+        Current-measurement noise covariance [A^2] (default ``PAPER_R``).
+    ts : float
+        Sampling period [s], the voltage-hold period (default 1e-3 s as in the paper).
+    discretisation : {"rk4", "euler"}
+        One RK4 step (default) or one forward-Euler step per sample (the paper's, biased at 1 ms).
+    x0 : ndarray (6,), optional
+        Initial estimate (default ``DEFAULT_X0``, all zero).
+    P0 : ndarray (6, 6), optional
+        Initial covariance (default ``DEFAULT_P0``).
+
+    >>> import numpy as np
+    >>> f = EKF()
+    >>> x_hat = f.step([300.0, 0.0], [1.0, 0.0])
+    >>> x_hat.shape, f.recoveries
+    ((6,), 0)
+    """
+
+    _owner = "EKF"
+
+    def _new_work(self) -> np.ndarray:
+        return new_work()
+
+    def _step(self, ua, ub, za, zb) -> int:
+        return ekf_step_work_kernel(self._x, self._P, ua, ub, za, zb, self._m, self._Q, self._R, self._ts,
+                                    self._disc, self._diag, self._work)
+
+    def _run(self, u, z, x_hat, p_diag, diag) -> int:
+        return ekf_run_kernel(self._x, self._P, u, z, self._m, self._Q, self._R, self._ts, self._disc, x_hat,
+                              p_diag, diag, self._diag)

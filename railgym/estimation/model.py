@@ -1,0 +1,247 @@
+"""The estimators' six-state motor model, discretised over one sample with the voltage held.
+
+State ``x = [i_sa, i_sb, psi_ra, psi_rb, omega_m, T_L]`` (A, A, Wb, Wb, rad/s, N m), paper eq. (1); input
+``u = [u_sa, u_sb]`` [V], eq. (3), held constant over the sample ``[t_k, t_k + T_s]`` exactly as the plant
+holds it (``railgym.physics.supply``, ``railgym.physics.drive``); measurement ``z = [i_sa, i_sb]``, eq. (2).
+
+Continuous model. Eqs (6)-(10) through ``railgym.physics.motor.motor_rhs_kernel`` with ``t_load = x[5]``,
+so the filters and the plant share one motor kernel (same 3/2 torque constant in the speed equation, see
+``railgym.physics.motor``), and
+
+    dT_L/dt = 0                                                            (11), corrected
+
+The paper prints ``dT_L/dt = 1`` in eq. (11) and a 1 in the last diagonal entry of ``A_e`` in eq. (13)
+(which would mean ``dT_L/dt = T_L``). Both are misprints: the load torque is modelled as a random walk,
+``dT_L/dt = 0`` plus the process noise ``w_6`` (Q[5, 5] is the only thing that lets T_L move).
+
+The printed ``A_e(x) x + B_e u`` of eq. (13) is a quasi-linear factorisation of eqs (6)-(10): the model
+below equals it exactly (with ``A_e[5, 5] = 0``), but its Jacobian is *not* ``A_e(x)``: differentiating
+``A_e(x) x`` adds ``d/d omega_m`` terms in the current and flux rows and ``d/d psi`` terms in the speed row
+(tests/estimation/test_model.py checks both statements).
+
+Discretisation (``disc``; ``DISCRETISATIONS`` maps names to codes):
+
+* ``"euler"`` (0): one forward-Euler step, ``x+ = x + T_s g(x, u)``, ``F = I + T_s A(x)`` with
+  ``A = dg/dx``: the paper's choice. At 1 ms it is not the continuous motor (the 50 Hz electrical mode
+  is amplified by ``|1 + j omega_e T_s| > 1``): against the continuous plant an EKF predicting with it
+  is biased by tens of N m in T_L (DESIGN-NOTES section 3; the measured figure is in the tests).
+* ``"rk4"`` (1, the default): one classical RK4 step over ``T_s`` with ``u`` held. Its Jacobian is
+  the exact derivative of the RK4 map (not ``expm`` or ``I + A T_s``): with stage states ``X_i`` and
+  stage slopes ``k_i = g(X_i)``,
+
+      dk_1 = A(x),  dk_2 = A(X_2)(I + T_s/2 dk_1),  dk_3 = A(X_3)(I + T_s/2 dk_2),
+      dk_4 = A(X_4)(I + T_s dk_3),  F = I + T_s/6 (dk_1 + 2 dk_2 + 2 dk_3 + dk_4),
+
+  checked against central finite differences in the tests.
+
+``m`` is the packed motor block (``MotorParams.pack(j_eqv, c_v)``); any longer vector that starts with
+it (the plant's packed vector) works too, since the kernels read only the block's indices.
+
+The kernels take a ``work`` array of shape ``(MODEL_WORK_ROWS, 6)`` so that they allocate nothing.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from railgym.physics.motor import MOTOR_BLOCK_SIZE, MotorParams, motor_jacobian_kernel, motor_rhs_kernel
+
+N_X = 6  # states
+N_Z = 2  # measurements
+STATE_NAMES = ("i_sa", "i_sb", "psi_ra", "psi_rb", "omega_m", "T_L")
+STATE_UNITS = ("A", "A", "Wb", "Wb", "rad/s", "N m")
+
+DISC_EULER, DISC_RK4 = 0, 1
+DISCRETISATIONS = {"euler": DISC_EULER, "rk4": DISC_RK4}
+
+# Rows of the model work array: k1..k4, stage state, spare; A (6 rows); D (6); T (6).
+_W_K1, _W_K2, _W_K3, _W_K4, _W_XS = 0, 1, 2, 3, 4
+_W_A, _W_D, _W_T = 6, 12, 18
+MODEL_WORK_ROWS = 24
+
+
+# ----------------------------------------------------------------------------------------------------
+# Kernels.
+# ----------------------------------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, inline="always")
+def model_rhs_kernel(x, u_a, u_b, m, out):
+    """Continuous d/dt of the six states into ``out[0:6]``: eqs (6)-(10) with ``T_L = x[5]``, and
+    ``dT_L/dt = 0`` (eq. 11 corrected)."""
+    motor_rhs_kernel(x[0], x[1], x[2], x[3], x[4], u_a, u_b, x[5], m, out, 0)
+    out[5] = 0.0
+
+
+@nb.njit(cache=True)
+def model_jacobian_kernel(x, m, a):
+    """Continuous Jacobian ``A = dg/dx`` (6, 6) into ``a`` (the last row is zero: dT_L/dt = 0)."""
+    motor_jacobian_kernel(x, m, a[0:5])
+    for j in range(N_X):
+        a[5, j] = 0.0
+
+
+@nb.njit(cache=True)
+def model_step_kernel(x, u_a, u_b, m, ts, disc, out, work):
+    """Discrete transition ``out = f(x, u)`` over ``ts`` with ``u`` held (``disc``: 0 euler, 1 rk4)."""
+    k1, k2, k3, k4, xs = work[_W_K1], work[_W_K2], work[_W_K3], work[_W_K4], work[_W_XS]
+    model_rhs_kernel(x, u_a, u_b, m, k1)
+    if disc == DISC_EULER:
+        for i in range(N_X):
+            out[i] = x[i] + ts * k1[i]
+        return
+    h2 = 0.5 * ts
+    for i in range(N_X):
+        xs[i] = x[i] + h2 * k1[i]
+    model_rhs_kernel(xs, u_a, u_b, m, k2)
+    for i in range(N_X):
+        xs[i] = x[i] + h2 * k2[i]
+    model_rhs_kernel(xs, u_a, u_b, m, k3)
+    for i in range(N_X):
+        xs[i] = x[i] + ts * k3[i]
+    model_rhs_kernel(xs, u_a, u_b, m, k4)
+    h6 = ts / 6.0
+    for i in range(N_X):
+        out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@nb.njit(cache=True)
+def _stage_jacobian(xs, m, coef, a, d, t):
+    """``d <- A(xs) (I + coef d)``, using ``t`` as scratch (rows 0..4 of A only: row 5 is zero)."""
+    for i in range(N_X):
+        for j in range(N_X):
+            t[i, j] = coef * d[i, j]
+        t[i, i] += 1.0
+    model_jacobian_kernel(xs, m, a)
+    for i in range(N_X - 1):
+        for j in range(N_X):
+            s = 0.0
+            for k in range(N_X):
+                s += a[i, k] * t[k, j]
+            d[i, j] = s
+    for j in range(N_X):
+        d[5, j] = 0.0
+
+
+@nb.njit(cache=True)
+def model_step_jacobian_kernel(x, u_a, u_b, m, ts, disc, out, f_jac, work):
+    """``out = f(x, u)`` and ``f_jac = df/dx`` (6, 6), the exact derivative of the discrete map."""
+    k1, k2, k3, k4, xs = work[_W_K1], work[_W_K2], work[_W_K3], work[_W_K4], work[_W_XS]
+    a = work[_W_A:_W_A + N_X]
+    d = work[_W_D:_W_D + N_X]
+    t = work[_W_T:_W_T + N_X]
+    model_rhs_kernel(x, u_a, u_b, m, k1)
+    model_jacobian_kernel(x, m, a)
+    if disc == DISC_EULER:
+        for i in range(N_X):
+            out[i] = x[i] + ts * k1[i]
+            for j in range(N_X):
+                f_jac[i, j] = ts * a[i, j]
+            f_jac[i, i] += 1.0
+        return
+    h2 = 0.5 * ts
+    h6 = ts / 6.0
+    # Stage 1: dk1 = A(x).
+    for i in range(N_X):
+        for j in range(N_X):
+            d[i, j] = a[i, j]
+            f_jac[i, j] = h6 * a[i, j]
+        f_jac[i, i] += 1.0
+    # Stage 2.
+    for i in range(N_X):
+        xs[i] = x[i] + h2 * k1[i]
+    model_rhs_kernel(xs, u_a, u_b, m, k2)
+    _stage_jacobian(xs, m, h2, a, d, t)
+    for i in range(N_X):
+        for j in range(N_X):
+            f_jac[i, j] += 2.0 * h6 * d[i, j]
+    # Stage 3.
+    for i in range(N_X):
+        xs[i] = x[i] + h2 * k2[i]
+    model_rhs_kernel(xs, u_a, u_b, m, k3)
+    _stage_jacobian(xs, m, h2, a, d, t)
+    for i in range(N_X):
+        for j in range(N_X):
+            f_jac[i, j] += 2.0 * h6 * d[i, j]
+    # Stage 4.
+    for i in range(N_X):
+        xs[i] = x[i] + ts * k3[i]
+    model_rhs_kernel(xs, u_a, u_b, m, k4)
+    _stage_jacobian(xs, m, ts, a, d, t)
+    for i in range(N_X):
+        for j in range(N_X):
+            f_jac[i, j] += h6 * d[i, j]
+    for i in range(N_X):
+        out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+# ----------------------------------------------------------------------------------------------------
+# Python helpers (numpy in, numpy out), used by the tests, the filterpy cross-check and the experiments.
+# ----------------------------------------------------------------------------------------------------
+
+
+def disc_code(discretisation: str, owner: str = "discretisation") -> int:
+    """The kernel code of a discretisation name; raises naming the allowed values."""
+    if discretisation not in DISCRETISATIONS:
+        raise ValueError(f"{owner} must be one of {tuple(DISCRETISATIONS)}, got {discretisation!r}")
+    return DISCRETISATIONS[discretisation]
+
+
+def motor_block(motor: MotorParams | None = None, j_eqv: float | None = None, c_v: float | None = None) -> np.ndarray:
+    """The packed motor block, defaults from ``MotorParams.paper()`` and ``DrivetrainParams.paper()``."""
+    from railgym.physics.drivetrain import DrivetrainParams
+
+    d = DrivetrainParams.paper()
+    motor = MotorParams.paper() if motor is None else motor
+    return motor.pack(d.j_eqv if j_eqv is None else float(j_eqv), d.c_v if c_v is None else float(c_v))
+
+
+def _check_m(m) -> np.ndarray:
+    m = np.ascontiguousarray(m, dtype=np.float64)
+    if m.ndim != 1 or m.shape[0] < MOTOR_BLOCK_SIZE:
+        raise ValueError(f"m must be a packed motor block of >= {MOTOR_BLOCK_SIZE} floats, got shape {m.shape}")
+    return m
+
+
+def _vec(v, n: int, name: str) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    if v.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be finite, got {v}")
+    return v
+
+
+def continuous_rhs(x, u_ab, m) -> np.ndarray:
+    """dx/dt of the six-state model (6,)."""
+    x, u, m = _vec(x, N_X, "x"), _vec(u_ab, 2, "u_ab"), _check_m(m)
+    out = np.empty(N_X)
+    model_rhs_kernel(x, u[0], u[1], m, out)
+    return out
+
+
+def continuous_jacobian(x, m) -> np.ndarray:
+    """``A = d(dx/dt)/dx`` (6, 6)."""
+    x, m = _vec(x, N_X, "x"), _check_m(m)
+    a = np.empty((N_X, N_X))
+    model_jacobian_kernel(x, m, a)
+    return a
+
+
+def transition(x, u_ab, m, ts: float, discretisation: str = "rk4") -> np.ndarray:
+    """``f(x, u)``: the state one sample of ``ts`` later with ``u_ab`` held."""
+    x, u, m = _vec(x, N_X, "x"), _vec(u_ab, 2, "u_ab"), _check_m(m)
+    out = np.empty(N_X)
+    model_step_kernel(x, u[0], u[1], m, float(ts), disc_code(discretisation), out, np.empty((MODEL_WORK_ROWS, N_X)))
+    return out
+
+
+def transition_jacobian(x, u_ab, m, ts: float, discretisation: str = "rk4") -> tuple[np.ndarray, np.ndarray]:
+    """``(f(x, u), df/dx)``: the transition and the exact Jacobian of the discrete map."""
+    x, u, m = _vec(x, N_X, "x"), _vec(u_ab, 2, "u_ab"), _check_m(m)
+    out = np.empty(N_X)
+    f_jac = np.empty((N_X, N_X))
+    model_step_jacobian_kernel(x, u[0], u[1], m, float(ts), disc_code(discretisation), out, f_jac,
+                               np.empty((MODEL_WORK_ROWS, N_X)))
+    return out, f_jac

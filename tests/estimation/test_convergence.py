@@ -1,0 +1,94 @@
+"""Experiment A's acceptance numbers on the paper preset, and the Euler bias of DESIGN-NOTES section 3.
+
+Measured on this run (seeded sensor noise, 35 s, after the first 0.5 s):
+
+| filter | speed RMSE [rad/s] | T_L RMSE [N m] | T_L mean error [N m] |
+|---|---|---|---|
+| EKF rk4 | 0.0088 | 0.189 | -0.187 |
+| UKF rk4 | 0.0088 | 0.189 | -0.187 |
+| EKF euler | 3.90 | 104.4 | +104.4 |
+
+Limits (issue 3): speed RMSE <= 0.5 % of max speed (0.50 rad/s), T_L RMSE <= 2 % of max |T_L| (2.1 N m).
+The rk4 T_L error is almost all bias: one RK4 step over 1 ms under-integrates the air-gap torque of the
+rotating (50 Hz) current and flux vectors by 0.19 N m (0.44 %), which the truth-driven one-step residual
+of the speed equation shows directly (``test_rk4_torque_bias_is_the_one_step_residual``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from railgym.estimation import EKF, PAPER_R, UKF, adhesion_force_estimate
+from railgym.estimation.model import transition
+
+T_SKIP = 0.5
+SEGMENT_ENDS = (10.0, 20.0, 30.0, 35.0)
+
+
+def _errors(paper_run, x_hat):
+    keep = paper_run["t"] > T_SKIP
+    return (x_hat - paper_run["x"])[keep]
+
+
+def _run(cls, paper_preset, paper_run, **kw):
+    f = cls.from_plant(paper_preset.plant, ts=1e-3, **kw)
+    x_hat, p_diag = f.run(paper_run["u"], paper_run["z"], return_covariance=True)
+    return f, x_hat, p_diag
+
+
+@pytest.mark.parametrize("cls", [EKF, UKF])
+def test_rk4_filter_meets_experiment_a_acceptance(cls, paper_preset, paper_run):
+    f, x_hat, p_diag = _run(cls, paper_preset, paper_run)
+    e = _errors(paper_run, x_hat)
+    x = paper_run["x"]
+    speed_rmse = np.sqrt(np.mean(e[:, 4] ** 2))
+    tl_rmse = np.sqrt(np.mean(e[:, 5] ** 2))
+    assert speed_rmse <= 0.005 * x[:, 4].max()  # acceptance: 0.50 rad/s
+    assert tl_rmse <= 0.02 * np.abs(x[:, 5]).max()  # acceptance: 2.1 N m
+    # Regression bounds, 3x the measured 0.0088 rad/s and 0.19 N m.
+    assert speed_rmse < 0.03 and tl_rmse < 0.6, (speed_rmse, tl_rmse)
+    assert f.recoveries == 0
+    # Currents are filtered below the sensor noise (sd 26 mA).
+    assert np.sqrt(np.mean(e[:, :2] ** 2)) < 0.5 * np.sqrt(PAPER_R[0, 0])
+
+
+@pytest.mark.parametrize("cls", [EKF, UKF])
+def test_adhesion_force_within_5_percent_over_last_second_of_each_condition(cls, paper_preset, paper_run):
+    _, x_hat, p_diag = _run(cls, paper_preset, paper_run)
+    est = adhesion_force_estimate(x_hat, p_diag, paper_preset.plant.drivetrain)
+    t, f_true = paper_run["t"], paper_run["f_a"]
+    for end in SEGMENT_ENDS:
+        w = (t > end - 1.0) & (t <= end)
+        rel = np.abs(est.force_n[w] - f_true[w]) / np.abs(f_true[w])
+        assert rel.max() < 0.05, (end, rel.max())  # measured: at most 1.1 %
+        assert np.all(est.std_n[w] > 0.0)
+
+
+def test_euler_discretisation_is_biased(paper_preset, paper_run):
+    """DESIGN-NOTES section 3: an EKF predicting with forward Euler at 1 ms against the continuous plant is
+    biased by about 100 N m in T_L. Measured here: +104.4 N m in T_L (the true T_L is 42.9 N m) and
+    -3.9 rad/s in speed, against -0.19 N m and +0.007 rad/s with rk4."""
+    _, x_eu, _ = _run(EKF, paper_preset, paper_run, discretisation="euler")
+    _, x_rk, _ = _run(EKF, paper_preset, paper_run, discretisation="rk4")
+    e_eu, e_rk = _errors(paper_run, x_eu), _errors(paper_run, x_rk)
+    bias_eu, bias_rk = e_eu.mean(axis=0), e_rk.mean(axis=0)
+    assert 80.0 < bias_eu[5] < 130.0, bias_eu
+    assert -6.0 < bias_eu[4] < -2.0, bias_eu
+    assert abs(bias_rk[5]) < 0.5 and abs(bias_rk[4]) < 0.02, bias_rk
+    # The bias is systematic, not noise: it persists to the end of the run.
+    assert e_eu[-1000:, 5].mean() > 80.0
+
+
+def test_rk4_torque_bias_is_the_one_step_residual(paper_preset, paper_run):
+    """The rk4 filter's T_L bias equals J_eqv / T_s times the mean one-step residual of the speed equation
+    along the true trajectory, f(x_k, u_k) - x_{k+1}: a property of the discretisation, not of the filter."""
+    x, u = paper_run["x"], paper_run["u"]
+    f, x_hat, _ = _run(EKF, paper_preset, paper_run)
+    m = f.motor_block
+    ks = range(5000, 8000)
+    resid = np.array([transition(x[k], u[k + 1], m, 1e-3, "rk4")[4] - x[k + 1, 4] for k in ks])
+    implied = resid.mean() * f.j_eqv / f.ts
+    bias = (x_hat - x)[5000:8000, 5].mean()
+    assert implied < 0.0
+    assert abs(bias - implied) < 0.1 * abs(implied) + 0.02, (bias, implied)
