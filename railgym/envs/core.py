@@ -304,7 +304,7 @@ class EnvCore:
         return info
 
 
-REWARD_TERM_NAMES = ("traction", "creep", "torque_rate", "termination")
+REWARD_TERM_NAMES = ("traction", "creep", "past_peak", "torque_rate", "termination")
 
 # info keys read straight from the pipeline's outputs (units in the names).
 _INFO_COLUMNS = (

@@ -79,11 +79,12 @@ class ReAdhesionEnv(gym.Env):
 
         r = w_traction * clip(1 - |F_mean - F_target| / F_target, -1, 1)
             - w_creep * min(max(xi_max / xi_peak - 1, 0), 5)
+            - w_past * [xi_max > xi_peak]
             - w_rate * (a_k - a_{k-1})^2
             - w_termination * [runaway slip]
 
     Each term is in ``info["reward_terms"]``; the weights are a frozen ``RewardWeights`` (defaults
-    1, 1, 0.5, 10). See ``railgym.envs.reward``.
+    1, 1, 0.5, 0.5, 10). See ``railgym.envs.reward``.
 
     ## Starting State
 

@@ -1,0 +1,26 @@
+# PPO hyperparameters, keyed by env id (rl-baselines3-zoo style). Values are YAML, never eval'd.
+railgym/ReAdhesion-v0:
+  env_kwargs:
+    preset: traction
+    scenario: random
+    history: 4
+  n_envs: 8
+  n_timesteps: !!float 1e6
+  policy: MlpPolicy
+  normalize:
+    norm_obs: true
+    norm_reward: true
+    gamma: 0.99
+  n_steps: 512
+  batch_size: 256
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  ent_coef: 0.0
+  clip_range: 0.2
+  n_epochs: 10
+  max_grad_norm: 0.5
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.0
+    activation_fn: tanh

@@ -1,0 +1,47 @@
+"""train.py end to end through a subprocess: a tiny PPO run into tmp_path, then --resume."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run(args, cwd):
+    return subprocess.run([sys.executable, str(ROOT / "train.py"), *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_train_and_resume(tmp_path):
+    run_dir = tmp_path / "run"
+    common = ["--no-progress", "--eval-freq", "256", "--eval-episodes", "1", "--save-freq", "256"]
+    p = run(["--algo", "ppo", "--n-timesteps", "512", "--n-envs", "2", "--run-dir", str(run_dir), "--seed", "1",
+             "--hyperparams", "n_steps:128", "batch_size:64", "n_epochs:1", "--env-kwargs", "scenario:dry",
+             *common], tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    for f in ("config.yml", "args.yml", "command.txt", "final_model.zip", "vecnormalize.pkl", "best_model.zip"):
+        assert (run_dir / f).is_file(), f
+    cfg = yaml.safe_load((run_dir / "config.yml").read_text())
+    assert cfg["algo"] == "ppo" and cfg["hyperparams"]["env_kwargs"]["scenario"] == "dry"
+    assert sorted(p.name for p in (run_dir / "checkpoints").glob("rl_model_*_steps.zip"))
+    p = run(["--resume", str(run_dir), "--n-timesteps", "1024", *common], tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "resuming" in p.stdout and "after 1024 steps" in p.stdout
+    assert (run_dir / "checkpoints" / "rl_model_1024_steps.zip").is_file()
+
+
+def test_policy_loads_and_predicts(tmp_path):
+    run_dir = tmp_path / "run"
+    p = run(["--algo", "ppo", "--n-timesteps", "256", "--n-envs", "2", "--run-dir", str(run_dir), "--no-progress",
+             "--eval-freq", "0", "--hyperparams", "n_steps:128", "batch_size:64", "n_epochs:1"], tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    from agents.rl import SB3Policy
+    from railgym.envs.readhesion import ReAdhesionEnv
+    from railgym.evaluation import run_episode
+
+    pol = SB3Policy.load(run_dir / "final_model.zip", run_dir / "vecnormalize.pkl", algo="ppo")
+    env = ReAdhesionEnv(scenario="dry", history=4)
+    ep = run_episode(pol, env, seed=0, max_steps=50)
+    assert ep.trace["torque_cmd_nm"].size == 50
