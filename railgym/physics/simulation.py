@@ -141,15 +141,22 @@ class Simulator:
 
     def reset(self, x0=None, t0: float = 0.0) -> None:
         flux = self.drive.flux_ref if self.drive is not None else 0.0
-        self.x = self.plant.initial_state(flux=flux) if x0 is None else np.array(x0, dtype=float)
-        if self.x.shape != (STATE_SIZE,):
-            raise ValueError(f"Simulator.reset: x0 must have shape ({STATE_SIZE},), got {self.x.shape}")
+        x = self.plant.initial_state(flux=flux) if x0 is None else np.array(x0, dtype=float)
+        if x.shape != (STATE_SIZE,):
+            raise ValueError(f"Simulator.reset: x0 must have shape ({STATE_SIZE},), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"Simulator.reset: x0 must be finite, got {x}")
+        if not np.isfinite(float(t0)):
+            raise ValueError(f"Simulator.reset: t0 must be finite, got {t0}")
+        self.x = x
         self.t = float(t0)
         self.dstate = new_drive_state()
         self.work = np.zeros(2)
         self.substeps = 0
 
     def _samples(self, duration: float, period: float) -> int:
+        if not np.isfinite(duration):
+            raise ValueError(f"duration = {duration} must be a positive whole number of samples of {period} s")
         n = round(duration / period)
         if n < 1 or abs(n * period - duration) > 1e-9 * max(duration, 1.0):
             raise ValueError(f"duration = {duration} must be a positive whole number of samples of {period} s")
