@@ -7,9 +7,36 @@ changing rail conditions, EKF/UKF estimators, and Gymnasium environments around 
 Importing railgym registers ``railgym/ReAdhesion-v0``.
 """
 
-from gymnasium.envs.registration import register, registry
+import hashlib
+import os
+from pathlib import Path
 
-from railgym.scenarios import list_scenarios
+
+def _source_keyed_numba_cache() -> None:
+    """Point numba's on-disk cache at a folder keyed on a hash of railgym's source.
+
+    numba keys a cached kernel on its own file only, so a compiled caller (the env pipeline) would keep
+    running stale physics after a kernel it calls (in plant.py, drive.py, ...) changes. Keying the cache
+    folder on all of railgym's source makes any edit a fresh compile. A user's NUMBA_CACHE_DIR wins.
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    import numba
+
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha1()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "railgym" / "numba"
+    numba.config.CACHE_DIR = str(base / h.hexdigest()[:16])
+
+
+_source_keyed_numba_cache()
+
+from gymnasium.envs.registration import register, registry  # noqa: E402
+
+from railgym.scenarios import list_scenarios  # noqa: E402
 
 __version__ = "0.1.0"
 ENV_ID = "railgym/ReAdhesion-v0"
