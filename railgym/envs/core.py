@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from railgym._validation import check_choice, check_integer_ratio, check_positive, check_range, from_mapping
@@ -78,7 +79,7 @@ class EnvConfig:
 class EnvCore:
     """N axles, batched. All randomness comes from the generators passed to :meth:`reset_one` / :meth:`step`."""
 
-    def __init__(self, n: int, config: EnvConfig):
+    def __init__(self, n: int, config: EnvConfig, parallel: bool = False):
         self.n = int(n)
         self.cfg = config
         pre = get_preset(config.preset)
@@ -133,6 +134,8 @@ class EnvCore:
         self.obs_dim_base = len(BASE_OBS) + (1 if config.ground_speed_sensor else 0)
         self.hist = np.zeros((n, config.history, self.obs_dim_base))
         self.durations = np.full(n, np.inf)
+        # parallel=True spreads a batch over numba's threads (a single axle stays on the calling thread).
+        self.parallel = bool(parallel) and n >= 2 and numba.get_num_threads() > 1
         self.all = np.arange(n)
         self._last = None
 
@@ -232,10 +235,11 @@ class EnvCore:
             noise = rngs[0].standard_normal((1, self.n_samples, 2))
         else:
             noise = np.stack([rng.standard_normal((self.n_samples, 2)) for rng in rngs])
-        pl.control_step_kernel(self.n_samples, self.ts, self.t, self.x, self.dstate, self.xh, self.ph, self.z,
-                               t_cmd, self.p, self.d, self.m_est, self.q_est, self.r_est, self.est_kind,
-                               self.disc, self.ukf_par, self.flux_source, self.r_starts, self.r_table,
-                               self.r_trans, self.r_axis, noise, self.noise_std, self.offsets, 0.0, self.out)
+        kernel = pl.control_step_parallel_kernel if self.parallel else pl.control_step_kernel
+        kernel(self.n_samples, self.ts, self.t, self.x, self.dstate, self.xh, self.ph, self.z, t_cmd, self.p,
+               self.d, self.m_est, self.q_est, self.r_est, self.est_kind, self.disc, self.ukf_par, self.flux_source,
+               self.r_starts, self.r_table, self.r_trans, self.r_axis, noise, self.noise_std, self.offsets, 0.0,
+               self.out)
         self.steps += 1
         o = self.out
         f_demand = demand * self.available_torque(o[:, pl.Q_W]) * self.n_i / (2.0 * self.r)

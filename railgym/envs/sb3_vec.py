@@ -21,11 +21,11 @@ from railgym.envs.readhesion import make_config, spawn_rngs
 class RailVecEnv(VecEnv):
     """``RailVecEnv(num_envs, **env_options)``: the options of ``railgym/ReAdhesion-v0``."""
 
-    def __init__(self, num_envs: int = 1, **kwargs):
+    def __init__(self, num_envs: int = 1, parallel: bool = False, **kwargs):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.config = make_config(kwargs)
-        self.core = EnvCore(num_envs, self.config)
+        self.core = EnvCore(num_envs, self.config, parallel=parallel)
         dim = self.core.obs_dim_base * self.config.history
         obs_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (dim,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (1,), np.float32)

@@ -5,6 +5,8 @@
 single env; sub-env ``i`` reset with seed ``s`` follows the same random streams as a single env reset with
 ``s + i``, so the two agree step for step (a test). Autoreset: next step (``AutoresetMode.NEXT_STEP``):
 the step after an episode ends resets that sub-env, ignores its action and returns reward 0.
+``parallel=True`` spreads the batch over numba's threads (identical numbers; worth it on an otherwise idle
+machine, harmful when the cores are already busy, e.g. with torch during training).
 """
 
 from __future__ import annotations
@@ -22,14 +24,14 @@ from railgym.envs.readhesion import ReAdhesionEnv, make_config, spawn_rngs
 class ReAdhesionVectorEnv(VectorEnv):
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs):
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, parallel: bool = False, **kwargs):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if render_mode is not None:
             raise ValueError("the vector env does not render; use the single env (render_mode='rgb_array')")
         self.config = make_config(kwargs)
         self.num_envs = num_envs
-        self.core = EnvCore(num_envs, self.config)
+        self.core = EnvCore(num_envs, self.config, parallel=parallel)
         dim = self.core.obs_dim_base * self.config.history
         self.single_action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.single_observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (dim,), np.float32)

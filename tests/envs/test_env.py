@@ -233,3 +233,17 @@ def test_core_is_shared():
     env = ReAdhesionEnv()
     venv = ReAdhesionVectorEnv(num_envs=2)
     assert isinstance(env.core, EnvCore) and isinstance(venv.core, EnvCore)
+
+
+def test_parallel_vector_env_gives_identical_numbers():
+    a = ReAdhesionVectorEnv(num_envs=4, scenario="random", parallel=True)
+    b = ReAdhesionVectorEnv(num_envs=4, scenario="random", parallel=False)
+    oa, _ = a.reset(seed=3)
+    ob, _ = b.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        act = rng.uniform(0.0, 1.0, (4, 1))
+        oa, ra, *_ = a.step(act)
+        ob, rb, *_ = b.step(act)
+        np.testing.assert_array_equal(oa, ob)
+        np.testing.assert_array_equal(ra, rb)

@@ -1,0 +1,98 @@
+#!/usr/bin/env python
+"""Speed of ReAdhesion-v0: simulated seconds per wall second and steps per second.
+
+    python benchmarks/bench_env.py [--steps 3000] [--out benchmarks/results/env.json]
+
+Measured after a warm-up (numba compilation excluded), constant action 0.4 on the `dry` scenario with no
+termination, control_period 0.01 s: the single env through ``gym.make`` (with Gymnasium's wrappers) and
+unwrapped, for each estimator; the native vector env and the SB3 VecEnv adapter for N = 8 and 32 in
+aggregate. Prints a markdown table and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import railgym
+from railgym.envs.readhesion import ReAdhesionEnv
+from railgym.envs.sb3_vec import RailVecEnv
+from railgym.envs.vector import ReAdhesionVectorEnv
+
+OPTS = {"scenario": "dry", "max_creepage": None, "control_period": 0.01}
+
+
+def time_single(env, steps: int) -> float:
+    env.reset(seed=0)
+    a = np.array([0.4], dtype=np.float32)
+    for _ in range(50):
+        env.step(a)
+    env.reset(seed=1)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    return time.perf_counter() - t0
+
+
+def time_vector(venv, n: int, steps: int, sb3: bool) -> float:
+    a = np.full((n, 1), 0.4, dtype=np.float32)
+    if sb3:
+        venv.seed(0)
+        venv.reset()
+        for _ in range(20):
+            venv.step(a)
+    else:
+        venv.reset(seed=0)
+        for _ in range(20):
+            venv.step(a)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        venv.step(a)
+    return time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--out", default="benchmarks/results/env.json")
+    args = ap.parse_args(argv)
+    dt = OPTS["control_period"]
+    rows = []
+    for est in ("ekf", "ukf", "oracle"):
+        for wrapped in (True, False):
+            env = gym.make(railgym.ENV_ID, estimator=est, **OPTS) if wrapped else ReAdhesionEnv(estimator=est, **OPTS)
+            wall = time_single(env, args.steps)
+            rows.append({"what": f"single env, {est}, {'gym.make' if wrapped else 'unwrapped'}", "envs": 1,
+                         "steps_per_s": args.steps / wall, "sim_s_per_wall_s": args.steps * dt / wall})
+    for n in (8, 32):
+        steps = max(args.steps // n, 50)
+        for kind, par in (("vector env", False), ("vector env", True), ("SB3 VecEnv", False)):
+            sb3 = kind == "SB3 VecEnv"
+            venv = (RailVecEnv(n, parallel=par, **OPTS) if sb3
+                    else ReAdhesionVectorEnv(num_envs=n, parallel=par, **OPTS))
+            wall = time_vector(venv, n, steps, sb3)
+            rows.append({"what": f"{kind}, ekf, N = {n}{', parallel' if par else ''}", "envs": n,
+                         "steps_per_s": n * steps / wall, "sim_s_per_wall_s": n * steps * dt / wall})
+    print("| configuration | env steps/s | simulated s per wall s |")
+    print("|---|---|---|")
+    for r in rows:
+        print(f"| {r['what']} | {r['steps_per_s']:,.0f} | {r['sim_s_per_wall_s']:.1f} |")
+    meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+            "numba_threads": int(__import__("numba").config.NUMBA_NUM_THREADS), "control_period_s": dt}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
