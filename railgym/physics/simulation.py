@@ -140,7 +140,12 @@ class Simulator:
         self.reset()
 
     def reset(self, x0=None, t0: float = 0.0) -> None:
-        flux = self.drive.flux_ref if self.drive is not None else 0.0
+        """Start at ``x0`` (default: the plant's initial state, magnetised to the drive's flux reference at
+        that speed, field-weakened above base speed; unmagnetised without a drive) and time ``t0``."""
+        flux = 0.0
+        if self.drive is not None:
+            w0 = abs(self.plant.initial_state()[X_W])
+            flux = self.drive.flux_ref * min(1.0, self.drive.base_speed / max(w0, 1e-12))
         x = self.plant.initial_state(flux=flux) if x0 is None else np.array(x0, dtype=float)
         if x.shape != (STATE_SIZE,):
             raise ValueError(f"Simulator.reset: x0 must have shape ({STATE_SIZE},), got {x.shape}")
