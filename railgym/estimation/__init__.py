@@ -15,6 +15,7 @@ from railgym.estimation.ekf import (
     EKF,
     ekf_run_kernel,
     ekf_step_batch_kernel,
+    ekf_step_batch_parallel_kernel,
     ekf_step_kernel,
     ekf_step_work_kernel,
 )
@@ -25,6 +26,7 @@ from railgym.estimation.ukf import (
     merwe_weights,
     ukf_run_kernel,
     ukf_step_batch_kernel,
+    ukf_step_batch_parallel_kernel,
     ukf_step_kernel,
     ukf_step_work_kernel,
 )
@@ -32,8 +34,10 @@ from railgym.estimation.ukf import (
 __all__ = [
     "EKF", "UKF", "PAPER_Q", "PAPER_R", "DEFAULT_X0", "DEFAULT_P0", "DISCRETISATIONS", "STATE_NAMES", "STATE_UNITS",
     "transition", "transition_jacobian", "merwe_weights",
-    "ekf_step_kernel", "ekf_step_work_kernel", "ekf_step_batch_kernel", "ekf_run_kernel",
-    "ukf_step_kernel", "ukf_step_work_kernel", "ukf_step_batch_kernel", "ukf_run_kernel",
+    "ekf_step_kernel", "ekf_step_work_kernel", "ekf_step_batch_kernel", "ekf_step_batch_parallel_kernel",
+    "ekf_run_kernel",
+    "ukf_step_kernel", "ukf_step_work_kernel", "ukf_step_batch_kernel", "ukf_step_batch_parallel_kernel",
+    "ukf_run_kernel",
     "AdhesionEstimate", "adhesion_force", "adhesion_force_estimate", "adhesion_kernel",
     "CurrentSensor", "current_sensor_kernel", "draw_current_noise",
 ]

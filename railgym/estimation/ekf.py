@@ -28,7 +28,7 @@ never stops on a bad covariance (tests/estimation/test_robustness.py forces one)
 
 Kernels (numba, ``cache=True``, callable from other njit code; ``x`` (6,), ``P`` (6, 6) updated in place,
 ``m`` the packed motor block ``MotorParams.pack(j_eqv, c_v)``, ``Q`` (6, 6), ``R`` (2, 2), ``ts`` [s],
-``disc`` 0 = euler, 1 = rk4):
+``disc`` 0 = euler, 1 = rk4, k >= 2 = k RK4 substeps):
 
 * ``ekf_step_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, diag) -> int``; ``diag`` (4,) receives
   ``[NIS, trace(P), recovered (0.0/1.0), log-likelihood]`` with NIS the normalised innovation squared
@@ -37,9 +37,14 @@ Kernels (numba, ``cache=True``, callable from other njit code; ``x`` (6,), ``P``
 * ``ekf_step_work_kernel(..., diag, work)``: the same with a caller-owned ``work`` array
   (``new_work()``), allocation-free; the loops below use it.
 * ``ekf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, DIAG) -> int``: N independent filters
-  (``X`` (N, 6), ``P`` (N, 6, 6), ``U``, ``Z`` (N, 2), ``DIAG`` (N, 4)); returns the number of
-  filters that recovered. Threads (numba ``prange``) are used from ``PARALLEL_MIN_BATCH`` filters on;
-  below that a plain loop is faster (measured in benchmarks/bench_estimators.py).
+  (``X`` (N, 6), ``P`` (N, 6, 6), ``U``, ``Z`` (N, 2), ``DIAG`` (N, 4)) in a plain loop; returns
+  the number of filters that recovered. ``ekf_step_batch_parallel_kernel`` (same signature) splits
+  the filters over numba threads with ``prange``. It is not the default because on the 2-core machine
+  this was built on it did not pay: at best it halves the time per filter (0.65-0.8 against 1.4-1.5
+  us), but every call ends in a thread barrier, and calls intermittently stall for about 8 ms (a
+  descheduled vCPU holds the barrier; seen with the omp and workqueue layers and either OMP wait
+  policy), which at 1,024 filters made the median call 3-5x slower than the plain loop and at 4-256
+  filters up to 1,000x slower. benchmarks/bench_estimators.py measures both (best and median).
 * ``ekf_run_kernel(x, P, u_seq, z_seq, m, Q, R, ts, disc, x_hat_seq, p_diag_seq, diag_seq, diag) -> int``:
   a whole recorded sequence (``u_seq``, ``z_seq`` (n, 2)) in one call, ``x_hat_seq`` (n, 6) written;
   ``p_diag_seq`` (n, 6) and ``diag_seq`` (n, 4) are written only if they have n rows (pass
@@ -65,7 +70,6 @@ from railgym.estimation._linalg import (
 from railgym.estimation.model import MODEL_WORK_ROWS, N_X, model_step_jacobian_kernel
 
 LOG_2PI = math.log(2.0 * math.pi)
-PARALLEL_MIN_BATCH = 64
 _BATCH_CHUNKS = 16  # work arrays per batched call (threads take chunks; a constant keeps it cacheable)
 
 # Rows of the EKF work array (each row has 6 entries).
@@ -185,7 +189,8 @@ def ekf_step_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, diag):
 
 
 @nb.njit(cache=True)
-def _ekf_batch_serial(X, P, U, Z, m, Q, R, ts, disc, DIAG):
+def ekf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, DIAG):
+    """One step of N independent EKFs (same model, Q, R), a plain loop; returns how many recovered."""
     work = np.empty((EKF_WORK_ROWS, N_X))
     rec = 0
     for i in range(X.shape[0]):
@@ -195,7 +200,9 @@ def _ekf_batch_serial(X, P, U, Z, m, Q, R, ts, disc, DIAG):
 
 
 @nb.njit(cache=True, parallel=True)
-def _ekf_batch_parallel(X, P, U, Z, m, Q, R, ts, disc, DIAG):
+def ekf_step_batch_parallel_kernel(X, P, U, Z, m, Q, R, ts, disc, DIAG):
+    """``ekf_step_batch_kernel`` with the filters split over numba threads (``prange``); opt-in, see the
+    module doc for why it is not the default."""
     nf = X.shape[0]
     nchunks = min(nf, _BATCH_CHUNKS)
     rec = 0
@@ -209,14 +216,6 @@ def _ekf_batch_parallel(X, P, U, Z, m, Q, R, ts, disc, DIAG):
                                         DIAG[i], work)
         rec += cnt
     return rec
-
-
-@nb.njit(cache=True)
-def ekf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, DIAG):
-    """One step of N independent EKFs (same model, Q, R); returns how many recovered."""
-    if X.shape[0] >= PARALLEL_MIN_BATCH:
-        return _ekf_batch_parallel(X, P, U, Z, m, Q, R, ts, disc, DIAG)
-    return _ekf_batch_serial(X, P, U, Z, m, Q, R, ts, disc, DIAG)
 
 
 @nb.njit(cache=True)

@@ -33,6 +33,10 @@ Discretisation (``disc``; ``DISCRETISATIONS`` maps names to codes):
       dk_4 = A(X_4)(I + T_s dk_3),  F = I + T_s/6 (dk_1 + 2 dk_2 + 2 dk_3 + dk_4),
 
   checked against central finite differences in the tests.
+* ``"rk4x2"``, ``"rk4x4"`` (kernel code k = 2, 4; any k >= 1 works in the kernels): k RK4 substeps of
+  ``T_s / k``, the Jacobian the product of the substeps'. On the paper preset one RK4 step over 1 ms
+  leaves the EKF's T_L 0.024 N m above the time-averaged true load torque; two substeps 0.002 N m,
+  four 0.0003 N m (tests/estimation/test_convergence.py), at 1.8x and 3.4x the cost per step.
 
 ``m`` is the packed motor block (``MotorParams.pack(j_eqv, c_v)``); any longer vector that starts with
 it (the plant's packed vector) works too, since the kernels read only the block's indices.
@@ -53,12 +57,14 @@ STATE_NAMES = ("i_sa", "i_sb", "psi_ra", "psi_rb", "omega_m", "T_L")
 STATE_UNITS = ("A", "A", "Wb", "Wb", "rad/s", "N m")
 
 DISC_EULER, DISC_RK4 = 0, 1
-DISCRETISATIONS = {"euler": DISC_EULER, "rk4": DISC_RK4}
+# Kernel code k >= 1 means k RK4 substeps of ts / k (with u held); the names offered:
+DISCRETISATIONS = {"euler": DISC_EULER, "rk4": DISC_RK4, "rk4x2": 2, "rk4x4": 4}
 
-# Rows of the model work array: k1..k4, stage state, spare; A (6 rows); D (6); T (6).
-_W_K1, _W_K2, _W_K3, _W_K4, _W_XS = 0, 1, 2, 3, 4
-_W_A, _W_D, _W_T = 6, 12, 18
-MODEL_WORK_ROWS = 24
+# Rows of the model work array: k1..k4, stage state, substep state; A (6 rows); D (6); T (6);
+# substep Jacobian (6); product scratch (6).
+_W_K1, _W_K2, _W_K3, _W_K4, _W_XS, _W_XI = 0, 1, 2, 3, 4, 5
+_W_A, _W_D, _W_T, _W_FS, _W_FT = 6, 12, 18, 24, 30
+MODEL_WORK_ROWS = 36
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -83,15 +89,11 @@ def model_jacobian_kernel(x, m, a):
 
 
 @nb.njit(cache=True)
-def model_step_kernel(x, u_a, u_b, m, ts, disc, out, work):
-    """Discrete transition ``out = f(x, u)`` over ``ts`` with ``u`` held (``disc``: 0 euler, 1 rk4)."""
+def _rk4(x, u_a, u_b, m, h, out, work):
+    """One classical RK4 step of ``h`` (``out`` must not alias ``x``)."""
     k1, k2, k3, k4, xs = work[_W_K1], work[_W_K2], work[_W_K3], work[_W_K4], work[_W_XS]
     model_rhs_kernel(x, u_a, u_b, m, k1)
-    if disc == DISC_EULER:
-        for i in range(N_X):
-            out[i] = x[i] + ts * k1[i]
-        return
-    h2 = 0.5 * ts
+    h2 = 0.5 * h
     for i in range(N_X):
         xs[i] = x[i] + h2 * k1[i]
     model_rhs_kernel(xs, u_a, u_b, m, k2)
@@ -99,11 +101,34 @@ def model_step_kernel(x, u_a, u_b, m, ts, disc, out, work):
         xs[i] = x[i] + h2 * k2[i]
     model_rhs_kernel(xs, u_a, u_b, m, k3)
     for i in range(N_X):
-        xs[i] = x[i] + ts * k3[i]
+        xs[i] = x[i] + h * k3[i]
     model_rhs_kernel(xs, u_a, u_b, m, k4)
-    h6 = ts / 6.0
+    h6 = h / 6.0
     for i in range(N_X):
         out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@nb.njit(cache=True)
+def model_step_kernel(x, u_a, u_b, m, ts, disc, out, work):
+    """Discrete transition ``out = f(x, u)`` over ``ts`` with ``u`` held (``disc``: 0 euler, k >= 1: k
+    RK4 substeps). ``out`` must not alias ``x``."""
+    if disc == DISC_EULER:
+        k1 = work[_W_K1]
+        model_rhs_kernel(x, u_a, u_b, m, k1)
+        for i in range(N_X):
+            out[i] = x[i] + ts * k1[i]
+        return
+    if disc == 1:
+        _rk4(x, u_a, u_b, m, ts, out, work)
+        return
+    h = ts / disc
+    xi = work[_W_XI]
+    for i in range(N_X):
+        xi[i] = x[i]
+    for _ in range(disc):
+        _rk4(xi, u_a, u_b, m, h, out, work)
+        for i in range(N_X):
+            xi[i] = out[i]
 
 
 @nb.njit(cache=True)
@@ -125,23 +150,16 @@ def _stage_jacobian(xs, m, coef, a, d, t):
 
 
 @nb.njit(cache=True)
-def model_step_jacobian_kernel(x, u_a, u_b, m, ts, disc, out, f_jac, work):
-    """``out = f(x, u)`` and ``f_jac = df/dx`` (6, 6), the exact derivative of the discrete map."""
+def _rk4_jacobian(x, u_a, u_b, m, h, out, f_jac, work):
+    """One RK4 step of ``h`` and the exact Jacobian of that map (``out`` must not alias ``x``)."""
     k1, k2, k3, k4, xs = work[_W_K1], work[_W_K2], work[_W_K3], work[_W_K4], work[_W_XS]
     a = work[_W_A:_W_A + N_X]
     d = work[_W_D:_W_D + N_X]
     t = work[_W_T:_W_T + N_X]
     model_rhs_kernel(x, u_a, u_b, m, k1)
     model_jacobian_kernel(x, m, a)
-    if disc == DISC_EULER:
-        for i in range(N_X):
-            out[i] = x[i] + ts * k1[i]
-            for j in range(N_X):
-                f_jac[i, j] = ts * a[i, j]
-            f_jac[i, i] += 1.0
-        return
-    h2 = 0.5 * ts
-    h6 = ts / 6.0
+    h2 = 0.5 * h
+    h6 = h / 6.0
     # Stage 1: dk1 = A(x).
     for i in range(N_X):
         for j in range(N_X):
@@ -166,14 +184,52 @@ def model_step_jacobian_kernel(x, u_a, u_b, m, ts, disc, out, f_jac, work):
             f_jac[i, j] += 2.0 * h6 * d[i, j]
     # Stage 4.
     for i in range(N_X):
-        xs[i] = x[i] + ts * k3[i]
+        xs[i] = x[i] + h * k3[i]
     model_rhs_kernel(xs, u_a, u_b, m, k4)
-    _stage_jacobian(xs, m, ts, a, d, t)
+    _stage_jacobian(xs, m, h, a, d, t)
     for i in range(N_X):
         for j in range(N_X):
             f_jac[i, j] += h6 * d[i, j]
     for i in range(N_X):
         out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@nb.njit(cache=True)
+def model_step_jacobian_kernel(x, u_a, u_b, m, ts, disc, out, f_jac, work):
+    """``out = f(x, u)`` and ``f_jac = df/dx`` (6, 6), the exact derivative of the discrete map (for k
+    substeps the product of the substeps' Jacobians). ``out`` must not alias ``x``."""
+    if disc == DISC_EULER:
+        k1 = work[_W_K1]
+        a = work[_W_A:_W_A + N_X]
+        model_rhs_kernel(x, u_a, u_b, m, k1)
+        model_jacobian_kernel(x, m, a)
+        for i in range(N_X):
+            out[i] = x[i] + ts * k1[i]
+            for j in range(N_X):
+                f_jac[i, j] = ts * a[i, j]
+            f_jac[i, i] += 1.0
+        return
+    if disc == 1:
+        _rk4_jacobian(x, u_a, u_b, m, ts, out, f_jac, work)
+        return
+    h = ts / disc
+    xi = work[_W_XI]
+    fs = work[_W_FS:_W_FS + N_X]
+    ft = work[_W_FT:_W_FT + N_X]
+    _rk4_jacobian(x, u_a, u_b, m, h, out, f_jac, work)
+    for _ in range(disc - 1):
+        for i in range(N_X):
+            xi[i] = out[i]
+        _rk4_jacobian(xi, u_a, u_b, m, h, out, fs, work)
+        for i in range(N_X):
+            for j in range(N_X):
+                acc = 0.0
+                for k in range(N_X):
+                    acc += fs[i, k] * f_jac[k, j]
+                ft[i, j] = acc
+        for i in range(N_X):
+            for j in range(N_X):
+                f_jac[i, j] = ft[i, j]
 
 
 # ----------------------------------------------------------------------------------------------------

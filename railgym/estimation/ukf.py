@@ -42,7 +42,8 @@ Kernels (same conventions as the EKF's, plus ``alpha, beta, kappa``):
   (the paper's algorithm, no redraw);
 * ``ukf_step_work_kernel(..., kappa, redraw, diag, work)``: with the redraw option and a caller-owned
   work array (``new_work()``);
-* ``ukf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, alpha, beta, kappa, DIAG) -> int``;
+* ``ukf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, alpha, beta, kappa, DIAG) -> int`` (a plain
+  loop) and ``ukf_step_batch_parallel_kernel`` (threads, opt-in, as for the EKF);
 * ``ukf_run_kernel(x, P, u_seq, z_seq, m, Q, R, ts, disc, alpha, beta, kappa, redraw, x_hat_seq,
   p_diag_seq, diag_seq, diag) -> int``.
 """
@@ -67,7 +68,6 @@ from railgym.estimation.model import MODEL_WORK_ROWS, N_X, model_step_kernel
 
 LOG_2PI = math.log(2.0 * math.pi)
 N_SIGMA = 2 * N_X + 1
-PARALLEL_MIN_BATCH = 16
 _BATCH_CHUNKS = 16  # work arrays per batched call (threads take chunks; a constant keeps it cacheable)
 
 # Rows of the UKF work array (each row has 6 entries).
@@ -255,7 +255,9 @@ def ukf_step_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, alpha, beta, ka
 
 
 @nb.njit(cache=True)
-def _ukf_batch_serial(X, P, U, Z, m, Q, R, ts, disc, alpha, beta, kappa, DIAG):
+def ukf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, alpha, beta, kappa, DIAG):
+    """One step of N independent UKFs (same model, Q, R, sigma-point parameters), a plain loop; returns how
+    many recovered."""
     work = np.empty((UKF_WORK_ROWS, N_X))
     rec = 0
     for i in range(X.shape[0]):
@@ -265,7 +267,8 @@ def _ukf_batch_serial(X, P, U, Z, m, Q, R, ts, disc, alpha, beta, kappa, DIAG):
 
 
 @nb.njit(cache=True, parallel=True)
-def _ukf_batch_parallel(X, P, U, Z, m, Q, R, ts, disc, alpha, beta, kappa, DIAG):
+def ukf_step_batch_parallel_kernel(X, P, U, Z, m, Q, R, ts, disc, alpha, beta, kappa, DIAG):
+    """``ukf_step_batch_kernel`` over numba threads (opt-in; see ``railgym.estimation.ekf`` for why)."""
     nf = X.shape[0]
     nchunks = min(nf, _BATCH_CHUNKS)
     rec = 0
@@ -279,14 +282,6 @@ def _ukf_batch_parallel(X, P, U, Z, m, Q, R, ts, disc, alpha, beta, kappa, DIAG)
                                         beta, kappa, False, DIAG[i], work)
         rec += cnt
     return rec
-
-
-@nb.njit(cache=True)
-def ukf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, alpha, beta, kappa, DIAG):
-    """One step of N independent UKFs (same model, Q, R, sigma-point parameters); returns how many recovered."""
-    if X.shape[0] >= PARALLEL_MIN_BATCH:
-        return _ukf_batch_parallel(X, P, U, Z, m, Q, R, ts, disc, alpha, beta, kappa, DIAG)
-    return _ukf_batch_serial(X, P, U, Z, m, Q, R, ts, disc, alpha, beta, kappa, DIAG)
 
 
 @nb.njit(cache=True)

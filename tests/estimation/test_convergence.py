@@ -9,9 +9,13 @@ Measured on this run (seeded sensor noise, 35 s, after the first 0.5 s):
 | EKF euler | 3.90 | 104.4 | +104.4 |
 
 Limits (issue 3): speed RMSE <= 0.5 % of max speed (0.50 rad/s), T_L RMSE <= 2 % of max |T_L| (2.1 N m).
-The rk4 T_L error is almost all bias: one RK4 step over 1 ms under-integrates the air-gap torque of the
-rotating (50 Hz) current and flux vectors by 0.19 N m (0.44 %), which the truth-driven one-step residual
-of the speed equation shows directly (``test_rk4_torque_bias_is_the_one_step_residual``).
+
+The rk4 T_L error is almost all bias, and it is not the filter's: the filter's T_L is constant over a
+sample, so it estimates the sample-averaged load torque, while the plant logs the contact torque at
+the sample's end, and that ripples within each sample (the voltage is held; current, torque, creep and
+contact force are not). The two differ by 0.214 N m. Against the time-averaged true load torque the
+errors are +0.024 N m (rk4: its truncation error), +0.002 (rk4x2), +0.0003 (rk4x4)
+(``test_t_l_estimate_is_the_sample_averaged_load_torque``).
 """
 
 from __future__ import annotations
@@ -20,7 +24,6 @@ import numpy as np
 import pytest
 
 from railgym.estimation import EKF, PAPER_R, UKF, adhesion_force_estimate
-from railgym.estimation.model import transition
 
 T_SKIP = 0.5
 SEGMENT_ENDS = (10.0, 20.0, 30.0, 35.0)
@@ -80,15 +83,14 @@ def test_euler_discretisation_is_biased(paper_preset, paper_run):
     assert e_eu[-1000:, 5].mean() > 80.0
 
 
-def test_rk4_torque_bias_is_the_one_step_residual(paper_preset, paper_run):
-    """The rk4 filter's T_L bias equals J_eqv / T_s times the mean one-step residual of the speed equation
-    along the true trajectory, f(x_k, u_k) - x_{k+1}: a property of the discretisation, not of the filter."""
-    x, u = paper_run["x"], paper_run["u"]
-    f, x_hat, _ = _run(EKF, paper_preset, paper_run)
-    m = f.motor_block
-    ks = range(5000, 8000)
-    resid = np.array([transition(x[k], u[k + 1], m, 1e-3, "rk4")[4] - x[k + 1, 4] for k in ks])
-    implied = resid.mean() * f.j_eqv / f.ts
-    bias = (x_hat - x)[5000:8000, 5].mean()
-    assert implied < 0.0
-    assert abs(bias - implied) < 0.1 * abs(implied) + 0.02, (bias, implied)
+@pytest.mark.parametrize(("disc", "tol"), [("rk4", 0.05), ("rk4x2", 0.01)])
+def test_t_l_estimate_is_the_sample_averaged_load_torque(paper_preset, paper_run, disc, tol):
+    """Per second (after the first), the mean T_L estimate equals the time average of the true load torque
+    (from the plant's work integral) to ``tol`` (measured: 0.024 N m rk4, 0.002 N m rk4x2), while the
+    end-of-sample logged T_L sits 0.21 N m above that average."""
+    _, x_hat, _ = _run(EKF, paper_preset, paper_run, discretisation=disc)
+    est = x_hat[:, 5].reshape(35, 1000).mean(axis=1)[1:]
+    avg = paper_run["t_l_avg_per_s"][1:]
+    assert np.abs(est - avg).max() < tol, np.abs(est - avg).max()
+    logged = paper_run["x"][:, 5].reshape(35, 1000).mean(axis=1)[1:]
+    assert 0.15 < (logged - avg).mean() < 0.3

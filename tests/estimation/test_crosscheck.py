@@ -34,13 +34,14 @@ def _filterpy_ekf(m, disc, u, z):
 
     f = _Ekf(dim_x=6, dim_z=2)
     f.x, f.P, f.Q, f.R = DEFAULT_X0.copy(), DEFAULT_P0.copy(), PAPER_Q.copy(), PAPER_R.copy()
-    out = np.empty((len(u), 6))
+    out, diag = np.empty((len(u), 6)), np.empty((len(u), 2))
     for k in range(len(u)):
         f.F = transition_jacobian(f.x, u[k], m, TS, disc)[1]
         f.predict(u=u[k])
         f.update(z[k], HJacobian=lambda _x: H, Hx=lambda x: H @ x)
         out[k] = f.x
-    return out, f.P
+        diag[k] = f.mahalanobis**2, f.log_likelihood
+    return out, f.P, diag
 
 
 def _filterpy_ukf(m, disc, u, z):
@@ -48,36 +49,40 @@ def _filterpy_ukf(m, disc, u, z):
     f = UnscentedKalmanFilter(dim_x=6, dim_z=2, dt=TS, hx=lambda x: x[:2].copy(),
                               fx=lambda x, dt, u: transition(x, u, m, dt, disc), points=points)
     f.x, f.P, f.Q, f.R = DEFAULT_X0.copy(), DEFAULT_P0.copy(), PAPER_Q.copy(), PAPER_R.copy()
-    out = np.empty((len(u), 6))
+    out, diag = np.empty((len(u), 6)), np.empty((len(u), 2))
     for k in range(len(u)):
         f.predict(u=u[k])
         f.update(z[k])
         out[k] = f.x
-    return out, f.P
+        diag[k] = f.mahalanobis**2, f.log_likelihood
+    return out, f.P, diag
 
 
-@pytest.mark.parametrize("disc", ["rk4", "euler"])
+@pytest.mark.parametrize("disc", ["rk4", "euler", "rk4x2"])
 def test_ekf_matches_filterpy(paper_run, paper_preset, disc):
     u, z = paper_run["u"][:N_STEPS], paper_run["z"][:N_STEPS]
     ours = EKF.from_plant(paper_preset.plant, ts=TS, discretisation=disc)
-    x_ours = ours.run(u, z)
-    x_ref, p_ref = _filterpy_ekf(ours.motor_block, disc, u, z)
+    x_ours, diag = ours.run(u, z, return_diagnostics=True)
+    x_ref, p_ref, diag_ref = _filterpy_ekf(ours.motor_block, disc, u, z)
     err = np.abs(x_ours - x_ref) / _scale(paper_run)
     assert err.max() < 1e-9, err.max(axis=0)  # measured: 4e-13 (rk4), 2e-11 (euler)
     np.testing.assert_allclose(ours.P, p_ref, rtol=1e-7, atol=1e-12 * np.abs(p_ref).max())
     assert ours.recoveries == 0
+    # Diagnostics: NIS = filterpy's Mahalanobis distance squared, and its log-likelihood.
+    np.testing.assert_allclose(diag[:, [0, 3]], diag_ref, rtol=1e-6, atol=1e-9)
 
 
 @pytest.mark.parametrize("disc", ["rk4", "euler"])
 def test_ukf_matches_filterpy(paper_run, paper_preset, disc):
     u, z = paper_run["u"][:N_STEPS], paper_run["z"][:N_STEPS]
     ours = UKF.from_plant(paper_preset.plant, ts=TS, discretisation=disc, redraw_sigma_points=True)
-    x_ours = ours.run(u, z)
-    x_ref, p_ref = _filterpy_ukf(ours.motor_block, disc, u, z)
+    x_ours, diag = ours.run(u, z, return_diagnostics=True)
+    x_ref, p_ref, diag_ref = _filterpy_ukf(ours.motor_block, disc, u, z)
     err = np.abs(x_ours - x_ref) / _scale(paper_run)
     assert err.max() < 1e-9, err.max(axis=0)  # measured: 1e-12 (rk4), 3e-10 (euler)
     np.testing.assert_allclose(ours.P, p_ref, rtol=1e-6, atol=1e-12 * np.abs(p_ref).max())
     assert ours.recoveries == 0
+    np.testing.assert_allclose(diag[:, [0, 3]], diag_ref, rtol=1e-6, atol=1e-9)
 
 
 def test_ukf_redraw_option_is_a_real_difference(paper_run, paper_preset):

@@ -26,7 +26,7 @@ def _states(n, seed=3):
     return base + spread * rng.uniform(-1.0, 1.0, size=(n, 6))
 
 
-@pytest.mark.parametrize("disc", ["rk4", "euler"])
+@pytest.mark.parametrize("disc", ["rk4", "euler", "rk4x2"])
 def test_discrete_jacobian_matches_central_differences(disc):
     m = motor_block()
     for x in _states(5):

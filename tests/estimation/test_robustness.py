@@ -12,14 +12,14 @@ from railgym.estimation import (
     UKF,
     CurrentSensor,
     ekf_step_batch_kernel,
+    ekf_step_batch_parallel_kernel,
     ekf_step_kernel,
     ukf_step_batch_kernel,
+    ukf_step_batch_parallel_kernel,
     ukf_step_kernel,
 )
 from railgym.estimation._linalg import chol_kernel, jacobi_eig_kernel, repair_covariance_kernel
-from railgym.estimation.ekf import PARALLEL_MIN_BATCH as EKF_PAR
 from railgym.estimation.model import transition
-from railgym.estimation.ukf import PARALLEL_MIN_BATCH as UKF_PAR
 
 RK4 = 1
 
@@ -175,24 +175,30 @@ def _batch_inputs(n, paper_run, seed):
     return X, P, U, Z
 
 
-@pytest.mark.parametrize("n", [5, max(EKF_PAR, UKF_PAR) + 7])
-@pytest.mark.parametrize("which", ["ekf", "ukf"])
-def test_batched_kernel_equals_n_single_filters(paper_preset, paper_run, n, which):
+BATCH = {"ekf": ekf_step_batch_kernel, "ukf": ukf_step_batch_kernel,
+         "ekf_parallel": ekf_step_batch_parallel_kernel, "ukf_parallel": ukf_step_batch_parallel_kernel}
+
+
+# The threaded variants share the step kernel; one of them is checked here (each costs ~5 s of compile).
+@pytest.mark.parametrize(("which", "n"), [("ekf", 1), ("ekf", 37), ("ukf", 37), ("ekf_parallel", 37)])
+def test_batched_kernel_equals_n_single_filters(paper_preset, paper_run, which, n):
     m = _m(paper_preset)
     X, P, U, Z = _batch_inputs(n, paper_run, seed=n)
     Xs, Ps = X.copy(), P.copy()
     D, Ds = np.zeros((n, 4)), np.zeros((n, 4))
+    batch = BATCH[which]
     for _ in range(3):  # a few steps, so the covariance coupling matters
-        if which == "ekf":
-            ekf_step_batch_kernel(X, P, U, Z, m, PAPER_Q, PAPER_R, 1e-3, RK4, D)
+        if which.startswith("ekf"):
+            rec = batch(X, P, U, Z, m, PAPER_Q, PAPER_R, 1e-3, RK4, D)
             for i in range(n):
                 ekf_step_kernel(Xs[i], Ps[i], U[i, 0], U[i, 1], Z[i, 0], Z[i, 1], m, PAPER_Q, PAPER_R, 1e-3, RK4,
                                 Ds[i])
         else:
-            ukf_step_batch_kernel(X, P, U, Z, m, PAPER_Q, PAPER_R, 1e-3, RK4, 1.0, 0.0, 1.0, D)
+            rec = batch(X, P, U, Z, m, PAPER_Q, PAPER_R, 1e-3, RK4, 1.0, 0.0, 1.0, D)
             for i in range(n):
                 ukf_step_kernel(Xs[i], Ps[i], U[i, 0], U[i, 1], Z[i, 0], Z[i, 1], m, PAPER_Q, PAPER_R, 1e-3, RK4,
                                 1.0, 0.0, 1.0, Ds[i])
+        assert rec == int(D[:, 2].sum())
     np.testing.assert_array_equal(X, Xs)
     np.testing.assert_array_equal(P, Ps)
     np.testing.assert_array_equal(D, Ds)
