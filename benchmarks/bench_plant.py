@@ -1,0 +1,150 @@
+"""Plant + torque-drive benchmark: simulated seconds per wall-clock second, on one core.
+
+For each preset at its default substep (``PlantParams.substep``; the integrator may take more substeps
+where the creep mode needs them), the preset's plant and RFOC drive run a fixed scenario: the paper's rail
+schedule (dry, then wet at 10 s) under a constant torque command below the wet adhesion limit (traction
+800 N m on its dynamic 50 t vehicle, paper 40 N m at its held 4.5 m/s), for ``--seconds`` simulated
+seconds. Three ways of driving the same compiled kernels:
+
+* ``chunked_simulator``: ``Simulator.run_torque`` once per 10 ms control step (one compiled call per control
+  step, as an environment does), trajectory logging and the Python front end included;
+* ``chunked_kernel``: ``run_torque_drive_kernel`` once per 10 ms control step, no log (the floor of the
+  per-call cost);
+* ``one_call``: ``Simulator.run_torque`` with the whole command sequence in one call.
+
+Every figure is the best of ``--repeats`` timings after a warm-up run (numba compilation or cache load
+excluded). ``substeps_per_sample`` is the average number of RK4 substeps per drive sample over the run.
+The process pins itself to one CPU where the OS allows it, and numba to one thread.
+
+Usage::
+
+    python benchmarks/bench_plant.py [--out benchmarks/results/plant.json] [--seconds 20] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numba as nb  # noqa: E402
+import numpy as np  # noqa: E402
+
+from railgym.physics.simulation import LOG_SIZE, Simulator, run_torque_drive_kernel  # noqa: E402
+from railgym.presets import get_preset  # noqa: E402
+
+CONTROL_STEP = 0.01  # [s]
+COMMANDS = {"traction": 800.0, "paper": 40.0}  # [N m], below the wet adhesion limit of each
+
+
+def _pin_one_core() -> str:
+    if hasattr(os, "sched_setaffinity"):
+        try:
+            cpu = sorted(os.sched_getaffinity(0))[0]
+            os.sched_setaffinity(0, {cpu})
+            return f"cpu {cpu}"
+        except OSError:
+            pass
+    return "not pinned"
+
+
+def _simulator(name: str) -> Simulator:
+    pre = get_preset(name)
+    return Simulator(pre.plant, pre.schedule, drive=pre.drive)
+
+
+def _chunked_simulator(sim: Simulator, cmd: float, n_steps: int, per_step: int) -> None:
+    chunk = np.full(per_step, cmd)
+    for _ in range(n_steps):
+        sim.run_torque(chunk)
+
+
+def _chunked_kernel(sim: Simulator, cmd: float, n_steps: int, per_step: int) -> None:
+    chunk = np.full(per_step, cmd)
+    no_log = np.empty((0, LOG_SIZE))
+    starts, table = sim.schedule.packed()
+    trans, axis = sim.schedule.transition, sim.schedule.axis_code
+    ts = sim.drive.sample_period
+    for _ in range(n_steps):
+        sim.substeps += run_torque_drive_kernel(sim.t, sim.x, sim.dstate, chunk, sim._d, sim._p, starts, table,
+                                                trans, axis, sim.work, no_log)
+        sim.t += per_step * ts
+
+
+def _one_call(sim: Simulator, cmd: float, n_steps: int, per_step: int) -> None:
+    sim.run_torque(np.full(n_steps * per_step, cmd))
+
+
+MODES = {"chunked_simulator": _chunked_simulator, "chunked_kernel": _chunked_kernel, "one_call": _one_call}
+
+
+def bench(name: str, seconds: float, repeats: int) -> dict:
+    sim = _simulator(name)
+    ts = sim.drive.sample_period
+    per_step = int(round(CONTROL_STEP / ts))
+    n_steps = int(round(seconds / CONTROL_STEP))
+    cmd = COMMANDS[name]
+    # warm-up: compile (or load from cache) every kernel on the exact argument types
+    for fn in MODES.values():
+        sim.reset()
+        fn(sim, cmd, 2, per_step)
+    out = {"preset": name, "sample_period_s": ts, "substep_s": sim.plant.substep, "control_step_s": CONTROL_STEP,
+           "samples_per_control_step": per_step, "simulated_s": n_steps * per_step * ts, "torque_command_nm": cmd}
+    for mode, fn in MODES.items():
+        best = float("inf")
+        for _ in range(repeats):
+            sim.reset()
+            t0 = time.perf_counter()
+            fn(sim, cmd, n_steps, per_step)
+            best = min(best, time.perf_counter() - t0)
+        n_samples = n_steps * per_step
+        out[mode] = {"wall_s": best, "sim_s_per_wall_s": n_steps * per_step * ts / best,
+                     "us_per_control_step": best / n_steps * 1e6,
+                     "substeps_per_sample": sim.substeps / n_samples}
+        assert np.all(np.isfinite(sim.x)), f"{name}/{mode}: non-finite state"
+    out["final_speed_mps"] = float(sim.x[5])
+    return out
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/plant.json"))
+    ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per timing")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--presets", nargs="+", default=["traction", "paper"])
+    args = ap.parse_args(argv)
+
+    pinned = _pin_one_core()
+    results = {"machine": {"python": platform.python_version(), "numba": nb.__version__, "numpy": np.__version__,
+                           "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+                           "pinned": pinned, "numba_threads": nb.config.NUMBA_NUM_THREADS},
+               "presets": {name: bench(name, args.seconds, args.repeats) for name in args.presets}}
+
+    print("| preset | T_s [ms] | max substep [us] | substeps / sample | mode | simulated s / wall s "
+          "| us / 10 ms step |")
+    print("|---|---|---|---|---|---|---|")
+    for name, r in results["presets"].items():
+        for mode in MODES:
+            m = r[mode]
+            print(f"| {name} | {r['sample_period_s'] * 1e3:g} | {r['substep_s'] * 1e6:g} | "
+                  f"{m['substeps_per_sample']:.2f} | {mode} | {m['sim_s_per_wall_s']:,.0f} | "
+                  f"{m['us_per_control_step']:.1f} |")
+    print(f"\n{pinned}, numba threads {results['machine']['numba_threads']}; best of {args.repeats}, "
+          f"{args.seconds:g} simulated s each, warm-up excluded")
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(args.out.suffix + ".tmp")
+    tmp.write_text(json.dumps(results, indent=2) + "\n")
+    tmp.replace(args.out)
+    print(f"wrote {args.out}")
+    return results
+
+
+if __name__ == "__main__":
+    main()
