@@ -9,8 +9,9 @@ compile or cache load is excluded), wall-clock, on whatever machine runs it:
 * ``us_per_step_compiled_loop``: ``ekf_run_kernel`` / ``ukf_run_kernel`` over the 35,000 steps, per step;
 * ``run_35s_s``: the paper's 35 s run (35,000 steps) in one compiled call (Table 3 of the paper: EKF
   2.6 s, UKF 9.2 s in Matlab);
-* ``us_per_filter_step_batched``: ``*_step_batch_kernel`` on ``--batch`` filters, per filter and step,
-  with the plain loop and with the threaded (prange) loop;
+* ``batched``: ``*_step_batch_kernel`` (plain loop) and ``*_step_batch_parallel_kernel`` (numba
+  ``prange``) on ``--batch`` filters and on 4-256 filters, us per filter and step, best and median of
+  15 timings (the threaded loop's cost is dominated by its per-call barrier on a shared 2-vCPU VM);
 * filterpy 2.0.0's ``ExtendedKalmanFilter`` / ``UnscentedKalmanFilter`` on the same inputs and model, its f
   and Jacobian being our compiled kernels called directly (so the comparison is of the filter
   machinery), over ``--filterpy-steps`` steps, scaled to 35,000;
@@ -232,7 +233,10 @@ def long_run(m, u, z_true_i, n_steps: int) -> dict:
             "min_p_diag": float(p_diag.min()),
             "final_p_symmetric": bool(np.array_equal(p, p.T)),
             "final_p_min_corr_eig": float(np.linalg.eigvalsh(p * d[:, None] * d[None, :]).min()),
-            "mean_nis": float(diag[:, 0].mean()),
+            # The inputs jump back to the start every 35,000 steps (a hard transient with huge
+            # innovations), so the mean NIS is dominated by the seams; the median is the steady figure.
+            "median_nis": float(np.median(diag[:, 0])),
+            "max_nis": float(diag[:, 0].max()),
         }
     return out
 
@@ -277,7 +281,14 @@ def main(argv=None) -> int:
     pre, u, z, x_true = inputs()
     d = pre.plant.drivetrain
     m = pre.plant.motor.pack(d.j_eqv, d.c_v)
+    def loadavg():
+        try:
+            return Path("/proc/loadavg").read_text().split()[:3]
+        except OSError:
+            return None
+
     res = {
+        "load_average_at_start": loadavg(),
         "machine": {"python": sys.version.split()[0], "numpy": np.__version__, "numba": nb.__version__,
                     "platform": platform.platform(), "cpu_count": os.cpu_count(),
                     "numba_threads": nb.get_num_threads(), "processor": platform.processor()},
@@ -296,6 +307,7 @@ def main(argv=None) -> int:
         "ekf_ge_10x_filterpy": fp["ekf_run_35000_s"] / runs["ekf_run_s"] >= 10.0,
         "ukf_ge_10x_filterpy": fp["ukf_run_35000_s"] / runs["ukf_run_s"] >= 10.0,
     }
+    res["load_average_at_end"] = loadavg()
     print(markdown(res))
     print()
     print("targets:", res["targets"])

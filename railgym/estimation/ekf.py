@@ -3,16 +3,17 @@
 One filter step (``ekf_step_kernel``), for a sample ``[t_k, t_k + T_s]`` over which the inverter held
 the voltage ``u_k``, with the currents ``z_k`` measured at the sample's end:
 
-    x- = f(x, u_k)                       (31)  one RK4 (default) or Euler step, ``railgym.estimation.model``
+    x- = f(x, u_k)                       (31)  RK4 (default; or k RK4 substeps, or Euler): ``.model``
     F  = df/dx at the previous estimate  (28)  exact derivative of the discrete map
     P- = F P F^T + Q                     (29)  additive process noise, W_k = I
     S  = H P- H^T + R,  K = P- H^T S^-1  (30)  H = [I_2 0], V_k = I; S inverted in closed form (2 x 2)
     x  = x- + K (z_k - H x-)             (32)
     P  = (I - K H) P- (I - K H)^T + K R K^T      Joseph form of (33), then symmetrised
 
-The Joseph form is used instead of the printed ``P = (I - K H) P-`` because it stays symmetric positive
-semi-definite under rounding and for any gain; the paper's Q spans 1e-17 (fluxes) to 1e-4 (load
-torque), where the short form loses definiteness. After the update a Cholesky factorisation checks
+The Joseph form is used instead of the printed ``P = (I - K H) P-`` because it is a sum of two
+positive semi-definite terms for any gain, so rounding (the paper's Q spans 1e-17 for the fluxes to 1e-4
+for the load torque) cannot push P out of the cone the way the short form's subtraction can; it is also
+what filterpy's ``ExtendedKalmanFilter.update`` computes. After the update a Cholesky factorisation checks
 that P is positive definite; it reports failure instead of raising, and the step then applies the
 recovery rule:
 
@@ -39,12 +40,13 @@ Kernels (numba, ``cache=True``, callable from other njit code; ``x`` (6,), ``P``
 * ``ekf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, DIAG) -> int``: N independent filters
   (``X`` (N, 6), ``P`` (N, 6, 6), ``U``, ``Z`` (N, 2), ``DIAG`` (N, 4)) in a plain loop; returns
   the number of filters that recovered. ``ekf_step_batch_parallel_kernel`` (same signature) splits
-  the filters over numba threads with ``prange``. It is not the default because on the 2-core machine
-  this was built on it did not pay: at best it halves the time per filter (0.65-0.8 against 1.4-1.5
-  us), but every call ends in a thread barrier, and calls intermittently stall for about 8 ms (a
-  descheduled vCPU holds the barrier; seen with the omp and workqueue layers and either OMP wait
-  policy), which at 1,024 filters made the median call 3-5x slower than the plain loop and at 4-256
-  filters up to 1,000x slower. benchmarks/bench_estimators.py measures both (best and median).
+  the filters over numba threads with ``prange``. It is not the default because on the 2-vCPU machine
+  this was built on it did not pay: in its good moments it halves the time per filter (0.65-0.8
+  against 1.4-1.5 us), but every call ends in a thread barrier, and most calls cost about 7 ms extra
+  (a trivial ``prange`` sum over 1,000 floats took 3.5-11 ms per call; seen with the omp and workqueue
+  layers and either OMP wait policy), so at 1,024 filters the threaded call was 3-7x slower than the
+  plain loop and at 4-256 filters 20-1,000x slower. For an env stepping 1 ms of simulated time per
+  call that is fatal, so threads are opt-in. benchmarks/bench_estimators.py measures both.
 * ``ekf_run_kernel(x, P, u_seq, z_seq, m, Q, R, ts, disc, x_hat_seq, p_diag_seq, diag_seq, diag) -> int``:
   a whole recorded sequence (``u_seq``, ``z_seq`` (n, 2)) in one call, ``x_hat_seq`` (n, 6) written;
   ``p_diag_seq`` (n, 6) and ``diag_seq`` (n, 4) are written only if they have n rows (pass

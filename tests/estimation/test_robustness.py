@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 import pytest
 
@@ -202,3 +203,26 @@ def test_batched_kernel_equals_n_single_filters(paper_preset, paper_run, which, 
     np.testing.assert_array_equal(X, Xs)
     np.testing.assert_array_equal(P, Ps)
     np.testing.assert_array_equal(D, Ds)
+
+
+@nb.njit(cache=False)
+def _njit_caller(x, P, xu, Pu, u_seq, z_seq, p_vec, Q, R, diag):
+    """A compiled caller, as the env and the closed-loop drive kernel use the filters."""
+    rec = 0
+    for k in range(u_seq.shape[0]):
+        rec += ekf_step_kernel(x, P, u_seq[k, 0], u_seq[k, 1], z_seq[k, 0], z_seq[k, 1], p_vec, Q, R, 1e-3, 1, diag)
+        rec += ukf_step_kernel(xu, Pu, u_seq[k, 0], u_seq[k, 1], z_seq[k, 0], z_seq[k, 1], p_vec, Q, R, 1e-3, 1,
+                               1.0, 0.0, 1.0, diag)
+    return rec
+
+
+def test_kernels_are_callable_from_njit_code_with_the_plant_vector(paper_preset, paper_run):
+    """The step kernels called from another njit function, with the plant's packed vector as ``m`` (it
+    starts with the motor block), give the Python API's results."""
+    u, z = paper_run["u"][:500], paper_run["z"][:500]
+    x, p = EKF().x, EKF().P
+    xu, pu = x.copy(), p.copy()
+    rec = _njit_caller(x, p, xu, pu, u, z, paper_preset.plant.pack(), PAPER_Q, PAPER_R, np.zeros(4))
+    assert rec == 0
+    np.testing.assert_array_equal(x, EKF.from_plant(paper_preset.plant, ts=1e-3).run(u, z)[-1])
+    np.testing.assert_array_equal(xu, UKF.from_plant(paper_preset.plant, ts=1e-3).run(u, z)[-1])
