@@ -13,12 +13,15 @@ seconds. Three ways of driving the same compiled kernels:
 * ``one_call``: ``Simulator.run_torque`` with the whole command sequence in one call.
 
 Every figure is the best of ``--repeats`` timings after a warm-up run (numba compilation or cache load
-excluded). ``substeps_per_sample`` is the average number of RK4 substeps per drive sample over the run.
-The process pins itself to one CPU where the OS allows it, and numba to one thread.
+excluded): wall-clock (``sim_s_per_wall_s``) and the process's CPU time (``sim_s_per_cpu_s``, which a busy
+machine does not inflate). ``substeps_per_sample`` is the average number of RK4 substeps per drive sample
+over the run. Everything runs on one thread (numba too); ``--pin CPU`` also pins the process to one CPU
+(on a machine shared with other jobs, leaving the scheduler free is usually faster).
 
 Usage::
 
     python benchmarks/bench_plant.py [--out benchmarks/results/plant.json] [--seconds 20] [--repeats 3]
+        [--pin CPU]
 """
 
 from __future__ import annotations
@@ -43,15 +46,11 @@ CONTROL_STEP = 0.01  # [s]
 COMMANDS = {"traction": 800.0, "paper": 40.0}  # [N m], below the wet adhesion limit of each
 
 
-def _pin_one_core() -> str:
-    if hasattr(os, "sched_setaffinity"):
-        try:
-            cpu = sorted(os.sched_getaffinity(0))[0]
-            os.sched_setaffinity(0, {cpu})
-            return f"cpu {cpu}"
-        except OSError:
-            pass
-    return "not pinned"
+def _pin(cpu: int | None) -> str:
+    if cpu is None:
+        return "not pinned (one thread)"
+    os.sched_setaffinity(0, {cpu})
+    return f"pinned to cpu {cpu}"
 
 
 def _simulator(name: str) -> Simulator:
@@ -97,15 +96,17 @@ def bench(name: str, seconds: float, repeats: int) -> dict:
     out = {"preset": name, "sample_period_s": ts, "substep_s": sim.plant.substep, "control_step_s": CONTROL_STEP,
            "samples_per_control_step": per_step, "simulated_s": n_steps * per_step * ts, "torque_command_nm": cmd}
     for mode, fn in MODES.items():
-        best = float("inf")
+        best, best_cpu = float("inf"), float("inf")
         for _ in range(repeats):
             sim.reset()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn(sim, cmd, n_steps, per_step)
             best = min(best, time.perf_counter() - t0)
+            best_cpu = min(best_cpu, time.process_time() - c0)
         n_samples = n_steps * per_step
-        out[mode] = {"wall_s": best, "sim_s_per_wall_s": n_steps * per_step * ts / best,
-                     "us_per_control_step": best / n_steps * 1e6,
+        simulated = n_samples * ts
+        out[mode] = {"wall_s": best, "cpu_s": best_cpu, "sim_s_per_wall_s": simulated / best,
+                     "sim_s_per_cpu_s": simulated / best_cpu, "us_per_control_step": best / n_steps * 1e6,
                      "substeps_per_sample": sim.substeps / n_samples}
         assert np.all(np.isfinite(sim.x)), f"{name}/{mode}: non-finite state"
     out["final_speed_mps"] = float(sim.x[5])
@@ -118,25 +119,28 @@ def main(argv=None) -> dict:
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per timing")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--presets", nargs="+", default=["traction", "paper"])
+    ap.add_argument("--pin", type=int, default=None, metavar="CPU", help="pin the process to this CPU")
     args = ap.parse_args(argv)
 
-    pinned = _pin_one_core()
+    pinned = _pin(args.pin)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     results = {"machine": {"python": platform.python_version(), "numba": nb.__version__, "numpy": np.__version__,
                            "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-                           "pinned": pinned, "numba_threads": nb.config.NUMBA_NUM_THREADS},
+                           "pinned": pinned, "numba_threads": nb.config.NUMBA_NUM_THREADS,
+                           "load_average_1min_at_start": load},
                "presets": {name: bench(name, args.seconds, args.repeats) for name in args.presets}}
 
     print("| preset | T_s [ms] | max substep [us] | substeps / sample | mode | simulated s / wall s "
-          "| us / 10 ms step |")
-    print("|---|---|---|---|---|---|---|")
+          "| simulated s / CPU s | us / 10 ms step |")
+    print("|---|---|---|---|---|---|---|---|")
     for name, r in results["presets"].items():
         for mode in MODES:
             m = r[mode]
             print(f"| {name} | {r['sample_period_s'] * 1e3:g} | {r['substep_s'] * 1e6:g} | "
                   f"{m['substeps_per_sample']:.2f} | {mode} | {m['sim_s_per_wall_s']:,.0f} | "
-                  f"{m['us_per_control_step']:.1f} |")
-    print(f"\n{pinned}, numba threads {results['machine']['numba_threads']}; best of {args.repeats}, "
-          f"{args.seconds:g} simulated s each, warm-up excluded")
+                  f"{m['sim_s_per_cpu_s']:,.0f} | {m['us_per_control_step']:.1f} |")
+    print(f"\n{pinned}, numba threads {results['machine']['numba_threads']}, load average {load:.2f}; best of "
+          f"{args.repeats}, {args.seconds:g} simulated s each, warm-up excluded")
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(args.out.suffix + ".tmp")
