@@ -76,7 +76,7 @@ def test_force_is_zero_at_zero_creepage():
         assert polach_force(0.0, 15.0, cond, ContactParams(formulation="polach2005")) == 0.0
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(xi=st.floats(1e-9, 50.0), v=st.floats(0.0, 40.0), name=st.sampled_from(NAMES),
        formulation=st.sampled_from(("paper", "polach2005")))
 def test_force_is_odd_in_creepage(xi, v, name, formulation):
@@ -86,7 +86,7 @@ def test_force_is_odd_in_creepage(xi, v, name, formulation):
     assert polach_force(-xi, v, name, p) == -f_pos
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(xi=st.floats(-1e3, 1e3), v=st.floats(-40.0, 40.0), mu_0=st.floats(0.01, 1.0), k_s=st.floats(0.01, 1.0),
        k_ratio=st.floats(0.0, 1.0), d=st.floats(0.01, 1.0), b=st.floats(0.0, 5.0))
 def test_force_never_exceeds_friction_limit(xi, v, mu_0, k_s, k_ratio, d, b):

@@ -36,7 +36,7 @@ def test_abrupt_schedule_lookup():
         assert s.segment_name(key) == name
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True)
 @given(tau=st.floats(0.0, 2.0))
 def test_ramped_transition_is_a_linear_blend_of_all_parameters(tau):
     s = RailSchedule.from_segments([(0.0, "dry"), (5.0, "very_low"), (10.0, "wet")], transition=2.0)
