@@ -23,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from railgym.estimation import EKF, PAPER_R, UKF, adhesion_force_estimate
+from railgym.estimation import EKF, PAPER_R, UKF, CurrentSensor, adhesion_force_estimate
+from railgym.physics.simulation import Simulator
 
 T_SKIP = 0.5
 SEGMENT_ENDS = (10.0, 20.0, 30.0, 35.0)
@@ -94,3 +95,24 @@ def test_t_l_estimate_is_the_sample_averaged_load_torque(paper_preset, paper_run
     assert np.abs(est - avg).max() < tol, np.abs(est - avg).max()
     logged = paper_run["x"][:, 5].reshape(35, 1000).mean(axis=1)[1:]
     assert 0.15 < (logged - avg).mean() < 0.3
+
+
+def test_load_torque_steps_are_tracked(paper_preset):
+    """Experiment A's supply run barely moves T_L after the start (42.9 N m throughout), so the tracking of a
+    changing load is checked here: the paper preset's torque drive steps its command 20 -> 60 -> -20 N m.
+    Measured (EKF, rk4, paper Q): the T_L error falls below 2 % of the step within 73 ms (+40 N m) and
+    81 ms (-80 N m); the speed estimate takes the unexplained torque meanwhile (peaks of 4.3 and 8.7 rad/s
+    16 ms after the steps) and is back below 0.1 rad/s within 78 and 106 ms."""
+    pre = paper_preset
+    cmd = np.full(3000, 20.0)
+    cmd[1000:] = 60.0
+    cmd[2000:] = -20.0
+    tr = Simulator(pre.plant, pre.schedule, drive=pre.drive).run_torque(cmd)
+    x = np.c_[tr["i_sa"], tr["i_sb"], tr["psi_ra"], tr["psi_rb"], tr["omega_m"], tr["t_l"]]
+    z = CurrentSensor().measure(x[:, :2], np.random.default_rng(3))
+    f = EKF.from_plant(pre.plant, ts=1e-3)
+    e = f.run(np.c_[tr["u_sa"], tr["u_sb"]], z) - x
+    for k0, step in ((1000, 40.0), (2000, 80.0)):
+        assert np.abs(e[k0 + 150:k0 + 1000, 5]).max() < 0.02 * step
+        assert np.abs(e[k0 + 200:k0 + 1000, 4]).max() < 0.1
+    assert np.sqrt(np.mean(e[500:1000, 4] ** 2)) < 0.03 and f.recoveries == 0
