@@ -104,21 +104,28 @@ def ekf_step_work_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, diag, work
             Ps[i, j] = P[i, j]
 
     # Predict: (31), (28), (29).
+    # The last row of F is e_6 exactly (dT_L/dt = 0, for every discretisation), so the last rows of F P
+    # and of F P F^T need no products.
     model_step_jacobian_kernel(x, u_a, u_b, m, ts, disc, xp, F, mw)
-    for i in range(n):
+    for i in range(n - 1):
         for j in range(n):
             s = 0.0
             for k in range(n):
                 s += F[i, k] * P[k, j]
             M[i, j] = s
+    for j in range(n):
+        M[n - 1, j] = P[n - 1, j]
     for i in range(n):
-        for j in range(i, n):
+        for j in range(i, n - 1):
             s = 0.0
             for k in range(n):
                 s += M[i, k] * F[j, k]
             s += Q[i, j]
             Pp[i, j] = s
             Pp[j, i] = s
+        s = M[i, n - 1] + Q[i, n - 1]
+        Pp[i, n - 1] = s
+        Pp[n - 1, i] = s
 
     # Update: (30), (32), Joseph form of (33).
     s00 = Pp[0, 0] + R[0, 0]
@@ -145,12 +152,14 @@ def ekf_step_work_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, diag, work
         for i in range(n):
             for j in range(n):
                 M[i, j] = Pp[i, j] - k0[i] * Pp[0, j] - k1[i] * Pp[1, j]
+        # Upper triangle of (I - K H) P- (I - K H)^T + K R K^T, mirrored (so P is exactly symmetric).
         r00, r01, r10, r11 = R[0, 0], R[0, 1], R[1, 0], R[1, 1]
         for i in range(n):
-            for j in range(n):
+            for j in range(i, n):
                 krk = k0[i] * (r00 * k0[j] + r01 * k1[j]) + k1[i] * (r10 * k0[j] + r11 * k1[j])
-                P[i, j] = M[i, j] - M[i, 0] * k0[j] - M[i, 1] * k1[j] + krk
-        symmetrise_kernel(P, n)
+                v = M[i, j] - M[i, 0] * k0[j] - M[i, 1] * k1[j] + krk
+                P[i, j] = v
+                P[j, i] = v
 
     # Positive-definiteness check and recovery (module doc).
     recovered = 0

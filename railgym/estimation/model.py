@@ -49,7 +49,21 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from railgym.physics.motor import MOTOR_BLOCK_SIZE, MotorParams, motor_jacobian_kernel, motor_rhs_kernel
+from railgym.physics.motor import (
+    M_CA,
+    M_CFR,
+    M_CFW,
+    M_CRI,
+    M_CRR,
+    M_CV,
+    M_J,
+    M_KT,
+    M_NP,
+    MOTOR_BLOCK_SIZE,
+    MotorParams,
+    motor_jacobian_kernel,
+    motor_rhs_kernel,
+)
 
 N_X = 6  # states
 N_Z = 2  # measurements
@@ -131,22 +145,62 @@ def model_step_kernel(x, u_a, u_b, m, ts, disc, out, work):
             xi[i] = out[i]
 
 
-@nb.njit(cache=True)
-def _stage_jacobian(xs, m, coef, a, d, t):
-    """``d <- A(xs) (I + coef d)``, using ``t`` as scratch (rows 0..4 of A only: row 5 is zero)."""
-    for i in range(N_X):
-        for j in range(N_X):
-            t[i, j] = coef * d[i, j]
-        t[i, i] += 1.0
-    model_jacobian_kernel(xs, m, a)
-    for i in range(N_X - 1):
-        for j in range(N_X):
-            s = 0.0
-            for k in range(N_X):
-                s += a[i, k] * t[k, j]
-            d[i, j] = s
+@nb.njit(cache=True, inline="always")
+def _stage_jacobian(xs, m, coef, d):
+    """``d <- A(xs) (I + coef d) = A + coef A d`` in place, with A's 22 non-zeros as scalars.
+
+    The same entries as ``motor_jacobian_kernel`` (the finite-difference test of the discrete Jacobian
+    checks both); written out because the stage products are most of the EKF's cost. Row 5 of A, and so
+    of every stage derivative ``d``, is zero (dT_L/dt = 0).
+    """
+    n_p = m[M_NP]
+    we = n_p * xs[4]
+    cfw = m[M_CFW]
+    ca, cfr, cri, crr = m[M_CA], m[M_CFR], m[M_CRI], m[M_CRR]
+    kj = m[M_KT] / m[M_J]
+    a03 = cfw * we
+    a04 = cfw * n_p * xs[3]
+    a14 = -cfw * n_p * xs[2]
+    a24 = -n_p * xs[3]
+    a34 = n_p * xs[2]
+    a40, a41, a42, a43 = -kj * xs[3], kj * xs[2], kj * xs[1], -kj * xs[0]
+    a44 = -m[M_CV] / m[M_J]
+    a45 = -1.0 / m[M_J]
     for j in range(N_X):
-        d[5, j] = 0.0
+        d0, d1, d2, d3, d4 = d[0, j], d[1, j], d[2, j], d[3, j], d[4, j]
+        n0 = -ca * d0 + cfr * d2 + a03 * d3 + a04 * d4
+        n1 = -ca * d1 - a03 * d2 + cfr * d3 + a14 * d4
+        n2 = cri * d0 - crr * d2 - we * d3 + a24 * d4
+        n3 = cri * d1 + we * d2 - crr * d3 + a34 * d4
+        n4 = a40 * d0 + a41 * d1 + a42 * d2 + a43 * d3 + a44 * d4
+        d[0, j] = coef * n0
+        d[1, j] = coef * n1
+        d[2, j] = coef * n2
+        d[3, j] = coef * n3
+        d[4, j] = coef * n4
+    # + A itself (column by column).
+    d[0, 0] -= ca
+    d[2, 0] += cri
+    d[4, 0] += a40
+    d[1, 1] -= ca
+    d[3, 1] += cri
+    d[4, 1] += a41
+    d[0, 2] += cfr
+    d[1, 2] -= a03
+    d[2, 2] -= crr
+    d[3, 2] += we
+    d[4, 2] += a42
+    d[0, 3] += a03
+    d[1, 3] += cfr
+    d[2, 3] -= we
+    d[3, 3] -= crr
+    d[4, 3] += a43
+    d[0, 4] += a04
+    d[1, 4] += a14
+    d[2, 4] += a24
+    d[3, 4] += a34
+    d[4, 4] += a44
+    d[4, 5] += a45
 
 
 @nb.njit(cache=True)
@@ -155,7 +209,6 @@ def _rk4_jacobian(x, u_a, u_b, m, h, out, f_jac, work):
     k1, k2, k3, k4, xs = work[_W_K1], work[_W_K2], work[_W_K3], work[_W_K4], work[_W_XS]
     a = work[_W_A:_W_A + N_X]
     d = work[_W_D:_W_D + N_X]
-    t = work[_W_T:_W_T + N_X]
     model_rhs_kernel(x, u_a, u_b, m, k1)
     model_jacobian_kernel(x, m, a)
     h2 = 0.5 * h
@@ -170,7 +223,7 @@ def _rk4_jacobian(x, u_a, u_b, m, h, out, f_jac, work):
     for i in range(N_X):
         xs[i] = x[i] + h2 * k1[i]
     model_rhs_kernel(xs, u_a, u_b, m, k2)
-    _stage_jacobian(xs, m, h2, a, d, t)
+    _stage_jacobian(xs, m, h2, d)
     for i in range(N_X):
         for j in range(N_X):
             f_jac[i, j] += 2.0 * h6 * d[i, j]
@@ -178,7 +231,7 @@ def _rk4_jacobian(x, u_a, u_b, m, h, out, f_jac, work):
     for i in range(N_X):
         xs[i] = x[i] + h2 * k2[i]
     model_rhs_kernel(xs, u_a, u_b, m, k3)
-    _stage_jacobian(xs, m, h2, a, d, t)
+    _stage_jacobian(xs, m, h2, d)
     for i in range(N_X):
         for j in range(N_X):
             f_jac[i, j] += 2.0 * h6 * d[i, j]
@@ -186,7 +239,7 @@ def _rk4_jacobian(x, u_a, u_b, m, h, out, f_jac, work):
     for i in range(N_X):
         xs[i] = x[i] + h * k3[i]
     model_rhs_kernel(xs, u_a, u_b, m, k4)
-    _stage_jacobian(xs, m, h, a, d, t)
+    _stage_jacobian(xs, m, h, d)
     for i in range(N_X):
         for j in range(N_X):
             f_jac[i, j] += h6 * d[i, j]
