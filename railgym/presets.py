@@ -11,12 +11,12 @@
       where the motor runs at 99.3 rad/s (5.2 % slip, about 45 N m: the rated point of a 4-5 kW
       six-pole machine). V = 15 m/s is kept where the paper uses it for the contact alone: the
       adhesion curves of Fig. 3 (``polach_force(..., speed=15)``).
-    * *Scale.* The Table 2 motor (breakdown torque about 108 N m at 400 V, 50 Hz) cannot carry the 60 kN
+    * *Scale.* The Table 2 motor (breakdown torque about 110 N m at 400 V, 50 Hz) cannot carry the 60 kN
       wheel's adhesion torque at the shaft (at 4.5 m/s: 2286 N m dry, 1216 wet, 284 low, 147 very low,
       ``2 r F_max / n_i``). The preset keeps F_N = 60 kN and says so: on ``paper`` the wheel never
       passes the adhesion peak, the load torque is set by the motor's operating point, and the rail
-      condition changes the creepage but hardly the torque. It is the preset for the paper's estimator
-      experiments; re-adhesion control needs ``traction``.
+      condition changes the creepage (by about 7 % between dry and very low) but hardly the torque.
+      It is the preset for the paper's estimator experiments; re-adhesion control needs ``traction``.
 
     The torque drive of this preset (for the low-speed experiment) is sized on the same motor: rated
     rotor flux 0.95 Wb (the no-load flux at 400 V, 50 Hz), 30 A current limit, 100 N m torque limit,
@@ -33,15 +33,16 @@
     torque limit 3.6 kN m, power limit 850 kW, 1800 V DC link, 2 kHz sampling (a high-power inverter's
     rate; the paper samples at 1 kHz) with 80 Hz current-loop bandwidth. The available torque
     ``min(3600, 850e3 / omega_m)`` exceeds the dry adhesion limit ``2 r F_max(V) / n_i`` at the shaft by
-    at least 20 % at every speed up to base speed (1.20 at standstill, where the limit tends to
-    mu_0 F_N; 1.33 at 15 m/s: 2569 vs 1934 N m), which a test checks.
+    at least 20 % at every speed up to base speed (1.26 near standstill, where the limit tends to
+    mu_0 F_N; 1.33 at 15 m/s with the motor at zero creepage, 2569 vs 1934 N m, and 1.16 at the peak's own
+    creepage, where the motor already turns 14.5 % faster), which a test checks.
 
     Wheelset inertia, explicit (the paper gives only J_eqv): each wheel 15 kg m^2 (a 300 kg monobloc
     wheel of 0.68 m tread diameter, radius of gyration 0.22 m), axle 1.6 kg m^2 (400 kg, 0.18 m
     diameter), bull gear 8 kg m^2; with the motor referred to the axle (0.77 x 7.5^2 = 43.3 kg m^2)
     J_wheel = 82.9 kg m^2, J_eqv = 1.47 kg m^2. The creep time constant at 15 m/s is then about 6 ms
     (0.4 ms at 1 m/s). Vehicle: dynamic, 50 t per driven axle (an 80 t four-axle locomotive hauling
-    120 t), Davis A = 600 N, B = 20 N s/m, C = 1.2 N s^2/m^2 (1.2 kN at 15 m/s).
+    120 t), Davis A = 600 N, B = 20 N s/m, C = 1.2 N s^2/m^2 (1170 N at 15 m/s).
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ Named scenarios (``list_scenarios()``):
 
 | name | rail | demand | start |
 |---|---|---|---|
-| paper | the paper's mu_0 schedule, dry/wet/low/very low, 10 s each (35 s) | full notch | 15 m/s, constant speed (as the paper) |
+| paper | the paper's mu_0 schedule, dry/wet/low/very low, 10 s each (35 s) | full notch | 15 m/s, constant |
 | dry, wet, low, very_low | one condition, 20 s | full notch | 10 m/s, dynamic vehicle |
 | dry_to_very_low | dry, very low from t = 5 s (15 s) | full notch | 10 m/s, dynamic |
 | leaves | dry rail, a 60 m very-low patch from 150 m (25 s) | full notch | 10 m/s, dynamic |

@@ -19,6 +19,7 @@ from railgym.envs import pipeline as pl
 from railgym.envs.reward import RewardWeights, combine, reward_terms
 from railgym.physics.contact import CONDITION_SIZE
 from railgym.physics.drive import new_drive_state
+from railgym.physics.plant import X_W
 from railgym.presets import PRESETS, get_preset
 from railgym.scenarios import Scenario, ScenarioSource
 
@@ -162,7 +163,8 @@ class EnvCore:
         self.r_table[i, :k] = table
         self.r_trans[i] = scen.schedule.transition
         self.r_axis[i] = scen.schedule.axis_code
-        self.x[i] = plant.initial_state(flux=pre.drive.flux_ref)
+        # Magnetised to the drive's flux reference at the initial speed (field-weakened above base speed).
+        self.x[i] = plant.initial_state(flux=pre.drive.flux_reference(plant.initial_state()[X_W]))
         self.t[i] = 0.0
         self.dstate[i] = 0.0
         self.noise_std[i] = self.sensor_std * scen.sensor_noise_scale

@@ -5,9 +5,18 @@ At each drive sample (period ``T_s``) the drive
 1. takes the rotor flux vector and the motor speed from its *flux source* (the plant's true state, or an
    estimator: the kernel only sees numbers) and the measured stator currents;
 2. limits the torque command to ``min(T_max, P_max / |omega_m|)`` and sets the flux reference
-   ``psi* = psi_n min(1, omega_base / |omega_m|)`` (field weakening above base speed);
-3. computes ``i_d* = psi* / L_m`` (indirect flux control) and ``i_q* = T* / (3/2 n_p L_m/L_r |psi|)``,
-   limited so that ``|i*| <= I_max`` with the d axis given priority;
+   ``psi* = (1 - r_fw) psi_n min(1, omega_base / |omega_m|)``: the 1/omega law above base speed, lowered
+   further by voltage-feedback field weakening, an integrator ``r_fw`` (rate ``fw_bandwidth``) that
+   grows while the last sample's modulation ``|u| / u_max`` exceeds 0.95 and decays below it. Without
+   it the drive, holding the flux on the 1/omega law, runs out of voltage for the torque current above
+   base speed (28 % torque shortfall at 1.2x base speed on ``paper``);
+3. computes ``i_d* = psi* / L_m + PI_psi(psi* - |psi|)`` and ``i_q* = T* / (3/2 n_p L_m/L_r |psi|)``,
+   limited so that ``|i*| <= I_max`` with the d axis given priority. The flux PI (gains
+   ``K_p = omega_psi L_r / (R_r L_m)``, ``K_i = omega_psi / L_m``: it cancels the rotor time constant of
+   ``psi = L_m i_d / (1 + s L_r/R_r)``, closing with bandwidth ``flux_bandwidth``) removes the flux
+   deficit that the held voltage leaves: the loops regulate the sampled currents while the frame turns
+   by ``omega_e T_s`` over a sample, so the sample-average i_d is below the sampled one (19 % less flux
+   at 0.9x base speed on ``traction`` without the loop);
 4. runs PI current loops in the rotor-flux frame with decoupling feedforward. In that frame the stator
    equations are (from eqs (6)-(9))::
 
@@ -45,13 +54,15 @@ from railgym.physics.motor import (
     MotorParams,
 )
 
-D_TS, D_PSIN, D_IMAX, D_UMAX, D_TMAX, D_PMAX, D_WBASE, D_KP, D_KI, D_SLS = (
-    16, 17, 18, 19, 20, 21, 22, 23, 24, 25)
-DRIVE_VECTOR_SIZE = 26
+D_TS, D_PSIN, D_IMAX, D_UMAX, D_TMAX, D_PMAX, D_WBASE, D_KP, D_KI, D_SLS, D_KPF, D_KIF, D_KFW = (
+    16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28)
+DRIVE_VECTOR_SIZE = 29
 
 # Drive state: the two PI integrators [V], the applied torque reference [N m], the last |u|/u_max.
-DS_ID, DS_IQ, DS_TREF, DS_UMOD, DS_IDREF, DS_IQREF = 0, 1, 2, 3, 4, 5
-DRIVE_STATE_SIZE = 6
+DS_ID, DS_IQ, DS_TREF, DS_UMOD, DS_IDREF, DS_IQREF, DS_FLUX, DS_FW = 0, 1, 2, 3, 4, 5, 6, 7
+DRIVE_STATE_SIZE = 8
+FW_MODULATION = 0.95  # voltage-feedback field weakening keeps |u| / u_max at or below this
+FW_MAX_REDUCTION = 0.9  # it may lower the flux reference to 10 % of the 1/omega law at most
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -69,6 +80,8 @@ class TorqueDriveParams:
     | power_limit | W | maximum mechanical power (torque limit P_max / |omega_m| above it) |
     | base_speed | rad/s | motor speed above which the flux is weakened as 1/omega |
     | current_bandwidth | rad/s | closed-loop bandwidth of the current loops |
+    | flux_bandwidth | rad/s | closed-loop bandwidth of the rotor-flux loop (0: indirect flux control only) |
+    | fw_bandwidth | 1/s | integration rate of the voltage-feedback field weakening (0: the 1/omega law only) |
     """
 
     motor: MotorParams
@@ -80,6 +93,8 @@ class TorqueDriveParams:
     power_limit: float
     base_speed: float
     current_bandwidth: float
+    flux_bandwidth: float = 20.0
+    fw_bandwidth: float = 50.0
 
     def __post_init__(self) -> None:
         owner = "TorqueDriveParams"
@@ -92,6 +107,9 @@ class TorqueDriveParams:
         # A discrete PI loop closed above ~1/(2 T_s) is not stable with a one-sample hold.
         check_range(owner, "current_bandwidth", self.current_bandwidth, 0.0, 0.5 / self.sample_period,
                     lo_open=True)
+        # The flux loop must be well inside the current loop it commands.
+        check_range(owner, "flux_bandwidth", self.flux_bandwidth, 0.0, 0.2 * self.current_bandwidth)
+        check_range(owner, "fw_bandwidth", self.fw_bandwidth, 0.0, 0.2 / self.sample_period)
         i_mag = self.flux_ref / self.motor.l_m
         if i_mag >= self.current_limit:
             raise ValueError(
@@ -113,7 +131,15 @@ class TorqueDriveParams:
         sls = m.sigma * m.l_s
         r_eq = m.r_s + m.r_r * m.l_m**2 / m.l_r**2
         d[D_KP], d[D_KI], d[D_SLS] = sls * self.current_bandwidth, r_eq * self.current_bandwidth, sls
+        d[D_KPF] = self.flux_bandwidth * m.rotor_time_constant / m.l_m
+        d[D_KIF] = self.flux_bandwidth / m.l_m
+        d[D_KFW] = self.fw_bandwidth
         return d
+
+    def flux_reference(self, omega_m: float) -> float:
+        """The rotor-flux reference ``psi_n min(1, omega_base / |omega_m|)`` [Wb] at motor speed ``omega_m``."""
+        w = abs(float(omega_m))
+        return self.flux_ref * min(1.0, self.base_speed / w) if w > 0.0 else self.flux_ref
 
     def torque_available(self, omega_m):
         """The drive's torque limit ``min(T_max, P_max/|omega_m|)`` [N m] at motor speed ``omega_m``."""
@@ -146,6 +172,11 @@ def drive_kernel(i_a, i_b, psi_a, psi_b, omega_m, t_cmd, d, state, u_out):
     psi_ref = psi_n
     if w_abs > d[D_WBASE]:
         psi_ref = psi_n * d[D_WBASE] / w_abs
+    # Voltage-feedback field weakening on the previous sample's modulation.
+    r_fw = state[DS_FW] + d[D_KFW] * d[D_TS] * (state[DS_UMOD] - FW_MODULATION)
+    r_fw = min(max(r_fw, 0.0), FW_MAX_REDUCTION)
+    state[DS_FW] = r_fw
+    psi_ref *= 1.0 - r_fw
     t_lim = d[D_TMAX]
     if w_abs * t_lim > d[D_PMAX]:
         t_lim = d[D_PMAX] / w_abs
@@ -153,7 +184,12 @@ def drive_kernel(i_a, i_b, psi_a, psi_b, omega_m, t_cmd, d, state, u_out):
 
     lm, lr, n_p = d[M_LM], d[M_LR], d[M_NP]
     i_max = d[D_IMAX]
-    id_ref = min(psi_ref / lm, i_max)
+    e_psi = psi_ref - psi
+    id_ref = psi_ref / lm + d[D_KPF] * e_psi + state[DS_FLUX]
+    id_unsat = id_ref
+    id_ref = min(max(id_ref, 0.0), i_max)
+    if id_ref == id_unsat:  # anti-windup: the flux integrator holds while i_d* is limited
+        state[DS_FLUX] += d[D_KIF] * d[D_TS] * e_psi
     iq_ref = t_ref / (d[M_KT] * psi_f)
     iq_max = math.sqrt(max(i_max * i_max - id_ref * id_ref, 0.0))
     if iq_ref > iq_max:

@@ -144,8 +144,7 @@ class Simulator:
         that speed, field-weakened above base speed; unmagnetised without a drive) and time ``t0``."""
         flux = 0.0
         if self.drive is not None:
-            w0 = abs(self.plant.initial_state()[X_W])
-            flux = self.drive.flux_ref * min(1.0, self.drive.base_speed / max(w0, 1e-12))
+            flux = self.drive.flux_reference(self.plant.initial_state()[X_W])
         x = self.plant.initial_state(flux=flux) if x0 is None else np.array(x0, dtype=float)
         if x.shape != (STATE_SIZE,):
             raise ValueError(f"Simulator.reset: x0 must have shape ({STATE_SIZE},), got {x.shape}")

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from railgym.physics.drive import DS_IDREF, drive_kernel, new_drive_state
+from railgym.physics.drive import DS_FW, DS_UMOD, FW_MAX_REDUCTION, FW_MODULATION, drive_kernel, new_drive_state
 from railgym.physics.rail import RailSchedule
 from railgym.physics.simulation import Simulator
 from railgym.physics.vehicle import VehicleParams
@@ -91,9 +91,11 @@ def test_torque_limit_reached_below_the_power_corner_and_power_limit_above():
     d = pre.drive
     _, tr, omega0 = _run(pre, 1.2, np.full(_samples(pre, 0.3), 1e4))
     omega_start = np.r_[omega0, tr["omega_m"][:-1]]
-    np.testing.assert_allclose(tr["t_ref"], d.power_limit / omega_start, rtol=1e-12)
+    # t_ref = P_max / omega until the voltage loop weakens the flux, below it (current limit) after that
+    np.testing.assert_allclose(tr["t_ref"][:20], d.power_limit / omega_start[:20], rtol=1e-12)
+    assert np.all(tr["t_ref"] <= d.power_limit / omega_start * (1 + 1e-12))
     assert d.power_limit / omega0 < d.torque_limit
-    np.testing.assert_allclose(tr["t_e"][-10:], tr["t_ref"][-10:], rtol=0.15)
+    np.testing.assert_allclose(tr["t_e"][-10:], tr["t_ref"][-10:], rtol=0.01)
     np.testing.assert_allclose(d.torque_available(np.array([0.0, 50.0, 200.0])),
                                [d.torque_limit, min(d.torque_limit, d.power_limit / 50.0), d.power_limit / 200.0])
 
@@ -115,8 +117,9 @@ def test_no_voltage_lock_up_near_base_speed(speed_ratio):
 
 @pytest.mark.parametrize("name", list(PRESETS))
 def test_field_weakening_reduces_the_flux_above_base_speed(name):
-    """Constant speed, moderate torque, 8 rotor time constants: the drive's flux reference is
-    psi_n min(1, omega_base / omega), and the rotor flux falls with speed above base speed."""
+    """Constant speed, moderate torque (no voltage limit), 8 rotor time constants: the rotor-flux loop
+    settles the flux on psi_n min(1, omega_base / omega), and the flux falls with speed above base speed.
+    The voltage-feedback field weakening stays inactive (r_fw = 0) while the modulation is below 0.95."""
     pre = PRESETS[name]()
     d, m = pre.drive, pre.plant.motor
     ratios = (0.5, 0.9, 1.2, 1.5, 2.0)
@@ -126,23 +129,33 @@ def test_field_weakening_reduces_the_flux_above_base_speed(name):
         sim, tr, _ = _run(pre, ratio, np.full(_samples(pre, 8 * m.rotor_time_constant),
                                               0.3 * float(d.torque_available(omega))))
         psi = np.hypot(tr["psi_ra"], tr["psi_rb"])
-        assert psi.max() <= d.flux_ref * (1 + 1e-3)
-        # the reference of the last sample follows the field-weakening law exactly
-        w_last = tr["omega_m"][-2]
-        assert sim.dstate[DS_IDREF] * m.l_m == pytest.approx(d.flux_ref * min(1.0, d.base_speed / abs(w_last)),
-                                                             rel=1e-9)
+        assert psi.max() <= d.flux_ref * (1 + 5e-3)  # the flux loop's transient overshoot stays below 0.5 %
+        assert sim.dstate[DS_FW] == 0.0
+        law = d.flux_ref * min(1.0, d.base_speed / abs(tr["omega_m"][-1]))
+        assert psi[-1] == pytest.approx(law, rel=1e-3)
         psi_end.append(psi[-1])
         assert abs(psi[-1] - psi[-int(0.05 / d.sample_period)]) < 2e-3 * psi[-1]  # settled
     assert all(a > b for a, b in zip(psi_end, psi_end[1:], strict=False))
     assert psi_end[-1] < 0.6 * psi_end[1]  # 2 x base speed against 0.9 x base speed
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "Known, not fixed: indirect flux control (i_d* = psi*/L_m) regulates the sampled i_d, but with the "
-    "voltage held over a sample while the frame turns by omega_e T_s, the sample-average i_d is lower by "
-    "about |u| omega_e T_s^2 / (12 sigma L_s). traction at 2 kHz: the steady rotor flux is 19 % below its "
-    "reference at 0.9 x base speed (5 % on paper). A rotor-flux loop in the drive would remove it."))
+def test_voltage_feedback_field_weakening_keeps_the_torque_on_its_reference():
+    """paper at 1.2 x base speed under an excessive command: the 1/omega flux alone leaves no voltage for
+    the torque current; the voltage loop lowers the flux until |u| / u_max = 0.95 and the delivered torque
+    then equals the drive's (current-limited) reference."""
+    pre = paper()
+    d, m = pre.drive, pre.plant.motor
+    sim, tr, _ = _run(pre, 1.2, np.full(_samples(pre, 8 * m.rotor_time_constant), 1e4))
+    assert 0.0 < sim.dstate[DS_FW] < FW_MAX_REDUCTION
+    assert sim.dstate[DS_UMOD] == pytest.approx(FW_MODULATION, abs=2e-3)
+    assert tr["t_e"][-1] == pytest.approx(tr["t_ref"][-1], rel=5e-3)
+    assert np.hypot(tr["psi_ra"][-1], tr["psi_rb"][-1]) < 0.9 * d.flux_ref * d.base_speed / abs(tr["omega_m"][-1])
+
+
 def test_steady_rotor_flux_reaches_its_reference_below_base_speed():
+    """With the voltage held over a sample while the frame turns by omega_e T_s, the sample-average i_d is
+    below the sampled one (indirect flux control alone left traction's flux 19 % short at 0.9 x base speed,
+    2 kHz); the drive's rotor-flux loop removes that deficit."""
     pre = traction()
     d, m = pre.drive, pre.plant.motor
     _, tr, _ = _run(pre, 0.9, np.full(_samples(pre, 8 * m.rotor_time_constant),
