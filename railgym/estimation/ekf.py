@@ -40,13 +40,14 @@ Kernels (numba, ``cache=True``, callable from other njit code; ``x`` (6,), ``P``
 * ``ekf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, DIAG) -> int``: N independent filters
   (``X`` (N, 6), ``P`` (N, 6, 6), ``U``, ``Z`` (N, 2), ``DIAG`` (N, 4)) in a plain loop; returns
   the number of filters that recovered. ``ekf_step_batch_parallel_kernel`` (same signature) splits
-  the filters over numba threads with ``prange``. It is not the default because on the 2-vCPU machine
-  this was built on it did not pay: in its good moments it halves the time per filter (0.65-0.8
-  against 1.4-1.5 us), but every call ends in a thread barrier, and most calls cost about 7 ms extra
-  (a trivial ``prange`` sum over 1,000 floats took 3.5-11 ms per call; seen with the omp and workqueue
-  layers and either OMP wait policy), so at 1,024 filters the threaded call was 3-7x slower than the
-  plain loop and at 4-256 filters 20-1,000x slower. For an env stepping 1 ms of simulated time per
-  call that is fatal, so threads are opt-in. benchmarks/bench_estimators.py measures both.
+  the filters over numba threads with ``prange``. It is opt-in, not the default, because on the 2-vCPU
+  machine this was built on it only pays when nothing else runs: then it halves the time per filter
+  from 16 filters on (EKF 0.40 against 0.92 us at 1,024), but a call on 4 filters cost 7 ms; with
+  other processes on the machine (as in RL training, where the learner holds the other core) most
+  threaded calls stalled about 7 ms at the barrier at every batch size (a bare ``prange`` sum over
+  1,000 floats: 3.5-11 ms per call; omp and workqueue layers, either OMP wait policy alike), making
+  them 3-7x slower than the plain loop at 1,024 filters and 20-1,000x at 4-256. The plain loop costs
+  the same in both regimes. benchmarks/bench_estimators.py measures both (best and median).
 * ``ekf_run_kernel(x, P, u_seq, z_seq, m, Q, R, ts, disc, x_hat_seq, p_diag_seq, diag_seq, diag) -> int``:
   a whole recorded sequence (``u_seq``, ``z_seq`` (n, 2)) in one call, ``x_hat_seq`` (n, 6) written;
   ``p_diag_seq`` (n, 6) and ``diag_seq`` (n, 4) are written only if they have n rows (pass
