@@ -22,6 +22,12 @@ Trajectory columns (``LOG_COLUMNS``), one row at the end of each drive sample:
 | t_l | N m | load torque at the motor shaft, eq. (18) |
 | t_ref | N m | the drive's torque reference after its limits (supply runs: 0) |
 | mu_0 | - | the rail's mu_0 at the end of the sample |
+| f_a_mean | N | adhesion force per wheel averaged over the sample (the integrator's work integral / T_s) |
+| t_l_mean | N m | load torque averaged over the sample, ``2 r f_a_mean / n_i`` |
+
+``f_a`` and ``t_l`` are instantaneous values at the sample's end; within a sample the contact force
+ripples (the voltage is held, the currents and the creepage are not), so an estimator that holds T_L
+constant over a sample is to be scored against ``t_l_mean`` / ``f_a_mean``.
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ from railgym.physics.plant import (
     O_TL,
     O_XI,
     OUTPUT_SIZE,
+    P_NI,
+    P_R,
     STATE_NAMES,
     STATE_SIZE,
     X_IA,
@@ -53,14 +61,16 @@ from railgym.physics.rail import RailSchedule
 from railgym.physics.supply import S_TS, SupplyParams, supply_voltage_kernel
 
 LOG_COLUMNS = ("t",) + STATE_NAMES + ("u_sa", "u_sb", "f_a", "creepage", "slip_speed", "t_e", "t_l",
-                                      "t_ref", "mu_0")
+                                      "t_ref", "mu_0", "f_a_mean", "t_l_mean")
 L_T, L_X = 0, 1
-L_UA, L_UB, L_F, L_XI, L_SLIP, L_TE, L_TL, L_TREF, L_MU0 = range(1 + STATE_SIZE, 1 + STATE_SIZE + 9)
+(L_UA, L_UB, L_F, L_XI, L_SLIP, L_TE, L_TL, L_TREF, L_MU0, L_FMEAN,
+ L_TLMEAN) = range(1 + STATE_SIZE, 1 + STATE_SIZE + 11)
 LOG_SIZE = len(LOG_COLUMNS)
 
 
 @nb.njit(cache=True)
-def _log_row(log, row, t, x, u, t_ref, p, r_starts, r_table, r_trans, r_axis, scratch, outs):
+def _log_row(log, row, t, x, u, t_ref, f_mean, p, r_starts, r_table, r_trans, r_axis, scratch, outs):
+    """Write one log row; ``f_mean`` [N] is the sample-average adhesion force (work integral / T_s)."""
     cond = scratch[5]
     plant_outputs_kernel(t, x, p, r_starts, r_table, r_trans, r_axis, cond, outs)
     log[row, L_T] = t
@@ -75,6 +85,8 @@ def _log_row(log, row, t, x, u, t_ref, p, r_starts, r_table, r_trans, r_axis, sc
     log[row, L_TL] = outs[O_TL]
     log[row, L_TREF] = t_ref
     log[row, L_MU0] = cond[0]
+    log[row, L_FMEAN] = f_mean
+    log[row, L_TLMEAN] = 2.0 * p[P_R] * f_mean / p[P_NI]  # (18)
 
 
 @nb.njit(cache=True)
@@ -89,10 +101,12 @@ def run_supply_kernel(t0, x, n_samples, s, p, r_starts, r_table, r_trans, r_axis
     for k in range(n_samples):
         t = t0 + k * ts
         supply_voltage_kernel(t, s, u)
+        w0 = work[0]
         substeps += plant_advance_kernel(t, x, u[0], u[1], ts, p, r_starts, r_table, r_trans, r_axis,
                                          work, scratch)
         if do_log:
-            _log_row(log, k, t + ts, x, u, 0.0, p, r_starts, r_table, r_trans, r_axis, scratch, outs)
+            _log_row(log, k, t + ts, x, u, 0.0, (work[0] - w0) / ts, p, r_starts, r_table, r_trans, r_axis,
+                     scratch, outs)
     return substeps
 
 
@@ -109,10 +123,12 @@ def run_torque_drive_kernel(t0, x, dstate, t_cmd, d, p, r_starts, r_table, r_tra
     for k in range(n_samples):
         t = t0 + k * ts
         t_ref = drive_kernel(x[X_IA], x[X_IB], x[X_PA], x[X_PB], x[X_W], t_cmd[k], d, dstate, u)
+        w0 = work[0]
         substeps += plant_advance_kernel(t, x, u[0], u[1], ts, p, r_starts, r_table, r_trans, r_axis,
                                          work, scratch)
         if do_log:
-            _log_row(log, k, t + ts, x, u, t_ref, p, r_starts, r_table, r_trans, r_axis, scratch, outs)
+            _log_row(log, k, t + ts, x, u, t_ref, (work[0] - w0) / ts, p, r_starts, r_table, r_trans, r_axis,
+                     scratch, outs)
     return substeps
 
 
