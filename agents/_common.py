@@ -1,0 +1,147 @@
+"""Shared pieces of the classic re-adhesion baselines: the env's constant scales, the observation layout,
+batched controller memory (the predictor protocol's ``state``) and a wheel-slip detector.
+
+Every baseline reads only the observation at run time. The constants below are read once from the env at
+construction (``Scales.from_env``): they are the drive's and the drivetrain's nameplate data (torque and
+power limits, gear ratio, wheel radius, inertia, the control period), which any traction controller knows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from railgym.envs.core import BASE_OBS, V_SCALE
+
+OMEGA = BASE_OBS.index("omega_m_est")
+ACCEL = BASE_OBS.index("accel_est")
+LOAD_TORQUE = BASE_OBS.index("load_torque_est")
+ADHESION = BASE_OBS.index("adhesion_coeff_est")
+DEMAND = BASE_OBS.index("demand")
+PREV_ACTION = BASE_OBS.index("prev_action")
+GROUND_SPEED = len(BASE_OBS)  # only with ground_speed_sensor=True
+
+
+@dataclass(frozen=True)
+class Scales:
+    """The env's constant scales and nameplate data (SI units)."""
+
+    w_scale: float  # motor speed at 30 m/s [rad/s]: obs[OMEGA] * w_scale = omega_m
+    a_scale: float  # T_max / J_eqv [rad/s^2]
+    t_max: float  # drive torque limit [N m]
+    p_max: float  # drive power limit [W]
+    f_n: float  # nominal wheel load [N]
+    n_i: float  # gear ratio [-]
+    r: float  # wheel radius [m]
+    dt: float  # control period [s]
+    obs_dim: int  # entries per observation frame
+    v_scale: float = V_SCALE  # [m/s] ground-speed normalisation
+
+    @property
+    def j_eqv(self) -> float:
+        """Inertia referred to the motor shaft [kg m^2]."""
+        return self.t_max / self.a_scale
+
+    @property
+    def force_per_torque(self) -> float:
+        """Adhesion force per wheel per N m of motor torque, ``n_i / (2 r)`` [1/m]."""
+        return self.n_i / (2.0 * self.r)
+
+    @classmethod
+    def from_env(cls, env) -> Scales:
+        core = env.unwrapped.core
+        return cls(w_scale=float(core.w_scale), a_scale=float(core.a_scale), t_max=float(core.t_max),
+                   p_max=float(core.p_max), f_n=float(core.f_n_nominal), n_i=float(core.n_i), r=float(core.r),
+                   dt=float(core.dt), obs_dim=int(core.obs_dim_base))
+
+    def available_fraction(self, omega_m: np.ndarray) -> np.ndarray:
+        """The drive's torque limit ``min(T_max, P_max / |omega_m|)`` as a fraction of ``T_max``."""
+        return np.minimum(1.0, self.p_max / np.maximum(np.abs(omega_m), 1e-6) / self.t_max)
+
+
+def as_batch(obs, obs_dim: int) -> np.ndarray:
+    """Observations as a float64 ``(n_env, obs_dim)`` array of the newest frame (stacked history is
+    newest first, so the first ``obs_dim`` entries are the current frame)."""
+    o = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+    if o.shape[1] < obs_dim:
+        raise ValueError(f"observation has {o.shape[1]} entries per env, expected at least {obs_dim}")
+    return o[:, :obs_dim]
+
+
+def start_mask(episode_start, n: int) -> np.ndarray:
+    if episode_start is None:
+        return np.zeros(n, dtype=bool)
+    m = np.asarray(episode_start, dtype=bool).reshape(-1)
+    if m.size == 1 and n > 1:
+        m = np.full(n, bool(m[0]))
+    if m.size != n:
+        raise ValueError(f"episode_start has {m.size} entries for {n} envs")
+    return m
+
+
+def batch_state(state, n: int, episode_start, init) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Controller memory for ``n`` envs: a copy of ``state`` (a dict of arrays with first axis ``n``), or a
+    fresh one from ``init(n)`` when ``state`` is None or sized for another batch. Envs flagged in
+    ``episode_start`` (and all envs of a fresh state) are reset to ``init``'s values. Returns the state and
+    the mask of the envs reset in this call."""
+    fresh = init(n)
+    reset = start_mask(episode_start, n)
+    if state is None or not isinstance(state, dict) or any(
+            k not in state or np.shape(state[k])[:1] != (n,) for k in fresh):
+        return fresh, np.ones(n, dtype=bool)
+    st = {k: np.array(state[k], copy=True) for k in fresh}
+    if reset.any():
+        for k, v in fresh.items():
+            st[k][reset] = v[reset]
+    return st, reset
+
+
+class SlipDetector:
+    """Macro-slip detection on the estimated motor acceleration (shared by the sensorless PI and the
+    pattern controller).
+
+    On the stable side of the adhesion curve the wheel follows the vehicle: its acceleration is the
+    vehicle's (below 1 m/s^2, about 20 rad/s^2 at the motor, i.e. ``J_eqv dw/dt`` below 30 N m on
+    ``traction``) plus the short transient of the controller's own torque steps. A macro-slip (an
+    adhesion drop, or a torque beyond the peak) shows as an excess torque ``J_eqv dw/dt`` that is a sizeable
+    fraction of the applied torque, since the adhesion torque falls away behind the drive torque.
+
+    The observation's acceleration is a one-step (10 ms) difference of the EKF speed estimate, whose
+    noise (about 0.08 rad/s per sample on ``traction``) makes ``J_eqv dw/dt`` about 19 N m rms; the mean of
+    two steps halves that. Slip is flagged when
+
+        J a_1  - allow > max(rel |T|, abs1)   or   J (a_1 + a_2)/2 - allow > max(rel |T|, abs2)
+
+    (``a_1`` this step's acceleration, ``a_2`` the previous one, ``T`` the torque applied over the last step):
+    the one-step test catches a sudden drop within one control period, the two-step test catches smaller
+    excesses at low torque with a lower noise floor. ``allow`` is the acceleration the controller's own
+    torque increases explain: it jumps to each torque increase and decays with ``allow_tau_s`` (the creep
+    transient of a stiff contact is a few ms; 30 ms is conservative), plus whatever the caller adds for a
+    deliberate dither.
+    """
+
+    def __init__(self, scales: Scales, rel: float = 0.15, abs1_nm: float = 60.0, abs2_nm: float = 30.0,
+                 allow_tau_s: float = 0.03):
+        self.s = scales
+        self.rel = float(rel)
+        self.abs1 = float(abs1_nm)
+        self.abs2 = float(abs2_nm)
+        self.decay = float(np.exp(-scales.dt / allow_tau_s))
+
+    def excess(self, accel: np.ndarray, accel_prev: np.ndarray, allow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One-step and two-step excess torques ``J dw/dt - allow`` [N m]."""
+        j = self.s.j_eqv
+        return j * accel - allow, j * 0.5 * (accel + accel_prev) - allow
+
+    def slipping(self, accel: np.ndarray, accel_prev: np.ndarray, applied_nm: np.ndarray,
+                 allow: np.ndarray) -> np.ndarray:
+        ex1, ex2 = self.excess(accel, accel_prev, allow)
+        thr = self.rel * np.abs(applied_nm)
+        return (ex1 > np.maximum(thr, self.abs1)) | (ex2 > np.maximum(thr, self.abs2))
+
+    def next_allow(self, allow: np.ndarray, u_new: np.ndarray, u_prev: np.ndarray,
+                   floor_nm: np.ndarray | float = 0.0) -> np.ndarray:
+        """The allowance for the next step, after the command moved from ``u_prev`` to ``u_new``."""
+        step = (u_new - u_prev) * self.s.t_max
+        return np.maximum(np.maximum(allow * self.decay, step), floor_nm)
