@@ -1,0 +1,484 @@
+"""The paper's estimator experiments A-D (Results section, Figs 3-30, Table 3) on the ``paper`` preset.
+
+``python evaluate.py estimators [--out DIR]`` calls ``run(out)`` and prints ``report(summary)``.
+
+Common to all: the ``paper`` preset (Table 2 motor and drivetrain, the paper's contact, 400 V / 50 Hz
+supply, 1 ms sampling), current sensors with seeded Gaussian noise of the paper's R, the filters with the
+paper's Q and R, RK4 prediction over each sample with the voltage held (``"rk4"``, the default), started
+from ``DEFAULT_X0`` (all zero: nothing known) and ``DEFAULT_P0``. T_L and F_a are scored against the
+sample-average truth (``estimator_metrics``).
+
+* **A** (Figs 3-12). EKF over the 35 s mu_0 schedule (dry / wet / low / very low, changes at 10, 20, 30 s)
+  with the sinusoidal supply, ``Simulator.run_supply``. The constant-speed vehicle runs at 4.5 m/s (the
+  50 Hz supply's speed, see ``railgym.presets``); Fig. 3's curves are drawn at the paper's 15 m/s and at
+  4.5 m/s with the run's operating points. Also: the paper's forward-Euler discretisation on the same
+  inputs (its bias), and **a torque-step run** added here: on the paper preset the motor cannot reach any
+  adhesion peak, so T_L stays at the motor's operating point (42.6-42.7 N m in all four conditions) and
+  the supply run shows no load tracking. The paper mentions "a sudden change in the torque command", so
+  the second run drives the same plant through the preset's RFOC torque drive (true flux as the flux
+  source, the estimator open loop as in the supply run) with torque-command steps 30 -> 80 -> -40 -> 30 N m
+  at 2 s intervals, and the EKF filters its voltages and currents.
+* **B** (Figs 13-17). Sensorless low speed on a roller rig: ``railgym.experiments.low_speed``.
+* **C** (Figs 18-30, Table 3). EKF and UKF on A's inputs: trajectories, errors, running RMSE, an RMSE
+  table per state, the run times of both (one compiled call over the whole run, best of ``repeats``) and of
+  filterpy 2.0.0's EKF and UKF on the same inputs (``_filterpy_ref``).
+* **D** (robustness). The estimator's R_r, R_s and J_eqv each off by +-20 % (the plant unchanged), on A's
+  inputs, and also offline on B's recorded voltages and currents: at constant speed (A) the inertia never
+  acts, so J_eqv errors only show where the speed changes (open loop: the mismatched estimate does not
+  feed back into the drive there).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from railgym.estimation import DEFAULT_P0, DEFAULT_X0, EKF, PAPER_Q, PAPER_R, UKF, CurrentSensor
+from railgym.experiments import _filterpy_ref
+from railgym.experiments.estimator_metrics import (
+    STATES,
+    estimate_matrix,
+    running_rmse,
+    settling_time,
+    state_metrics,
+    truth_matrix,
+)
+from railgym.experiments.low_speed import RollerRig, run_low_speed
+from railgym.physics.rail import RailSchedule
+from railgym.physics.simulation import Simulator
+from railgym.presets import get_preset
+
+NOISE_SEED_A, NOISE_SEED_STEPS, NOISE_SEED_B = 20240611, 3, 2
+CONDITION_ORDER = ("dry", "wet", "low", "very_low")
+D_CASES = (("nominal", None, 1.0), ("R_r+20%", "r_r", 1.2), ("R_r-20%", "r_r", 0.8), ("R_s+20%", "r_s", 1.2),
+           ("R_s-20%", "r_s", 0.8), ("J_eqv+20%", "j_eqv", 1.2), ("J_eqv-20%", "j_eqv", 0.8))
+B_SPEED_LIMIT = 0.2  # rad/s, issue 3
+B_SETTLE_LIMIT = 1.0  # s
+
+
+@dataclass(frozen=True)
+class Config:
+    """Durations of the experiments; ``FULL`` is the paper's, ``QUICK`` a shortened run for the tests."""
+
+    segment_s: float = 10.0  # length of each of the four rail segments of A (the last is half as long)
+    steps_segment_s: float = 2.0  # torque-step run: command changes every this many seconds
+    b_duration: float = 20.0
+    b_steps: tuple = ((0.0, 6.0), (4.0, -6.0), (14.0, 6.0))
+    filterpy_steps: int | None = None  # None: all of A's samples
+    repeats: int = 3
+
+    @property
+    def a_duration(self) -> float:
+        return 3.5 * self.segment_s
+
+
+FULL = Config()
+QUICK = Config(segment_s=2.0, steps_segment_s=1.0, b_duration=4.0, b_steps=((0.0, 6.0), (2.0, -6.0)),
+               filterpy_steps=500, repeats=1)
+
+
+def a_schedule(cfg: Config) -> RailSchedule:
+    if cfg.segment_s == 10.0:
+        return RailSchedule.paper()
+    return RailSchedule.from_segments([(k * cfg.segment_s, n) for k, n in enumerate(CONDITION_ORDER)])
+
+
+def _inputs(traj: dict, seed: int):
+    u = np.ascontiguousarray(np.c_[traj["u_sa"], traj["u_sb"]])
+    z = CurrentSensor(R=PAPER_R).measure(np.c_[traj["i_sa"], traj["i_sb"]], np.random.default_rng(seed))
+    return u, np.ascontiguousarray(z)
+
+
+def timed_run(make, u, z, repeats: int):
+    """(x_hat, p_diag, best wall time [s], filter): ``make()`` builds a fresh filter; one warm-up call on a
+    few samples (numba's cache load), then ``repeats`` full runs from the start, the best time kept."""
+    make().run(u[:10], z[:10])
+    best = np.inf
+    for _ in range(max(repeats, 1)):
+        f = make()
+        t0 = time.perf_counter()
+        x_hat, p_diag = f.run(u, z, return_covariance=True)
+        best = min(best, time.perf_counter() - t0)
+    return x_hat, p_diag, best, f
+
+
+def _estimator(cls, plant, *, case_param=None, factor=1.0, **kw):
+    motor, j = plant.motor, plant.drivetrain.j_eqv
+    if case_param in ("r_r", "r_s"):
+        motor = dataclasses.replace(motor, **{case_param: getattr(motor, case_param) * factor})
+    elif case_param == "j_eqv":
+        j = j * factor
+    return cls(motor, j_eqv=j, c_v=plant.drivetrain.c_v, ts=1e-3, Q=PAPER_Q, R=PAPER_R, **kw)
+
+
+# ----------------------------------------------------------------------------------------------------
+# A and C: the supply run.
+# ----------------------------------------------------------------------------------------------------
+
+
+def supply_run(pre, cfg: Config) -> dict:
+    sched = a_schedule(cfg)
+    t0 = time.perf_counter()
+    traj = Simulator(pre.plant, sched, supply=pre.supply).run_supply(cfg.a_duration)
+    u, z = _inputs(traj, NOISE_SEED_A)
+    return {"traj": traj, "u": u, "z": z, "schedule": sched, "sim_s": time.perf_counter() - t0}
+
+
+def segments_report(t, est_f, true_f, traj, sched: RailSchedule, duration: float) -> list[dict]:
+    """Per rail segment: mean true and estimated F_a and the worst relative error over its last second."""
+    out = []
+    starts = [s.start for s in sched.segments] + [duration]
+    for k, seg in enumerate(sched.segments):
+        lo, hi = max(starts[k], 0.0), starts[k + 1]
+        w = (t > hi - 1.0 + 1e-9) & (t <= hi + 1e-9)
+        rel = np.abs(est_f[w] - true_f[w]) / np.abs(true_f[w])
+        seg_w = (t > lo) & (t <= hi)
+        out.append({"name": seg.name, "t_start_s": lo, "t_end_s": hi, "mu_0": seg.condition.mu_0,
+                    "f_a_true_mean_n": float(true_f[w].mean()), "f_a_hat_mean_n": float(est_f[w].mean()),
+                    "max_rel_error_last_second": float(rel.max()),
+                    "creepage_mean": float(traj["creepage"][seg_w].mean())})
+    return out
+
+
+def experiment_a_c(pre, cfg: Config) -> dict:
+    """A (EKF rk4 and Euler) and C (EKF vs UKF, filterpy) on the supply run."""
+    run = supply_run(pre, cfg)
+    traj, u, z, sched = run["traj"], run["u"], run["z"], run["schedule"]
+    t, dtr = traj["t"], pre.plant.drivetrain
+    truth = truth_matrix(traj)
+    win = cfg.segment_s
+    res = {"run": run, "truth": truth, "est": {}, "p_diag": {}, "metrics": {}, "runtime_s": {}, "recoveries": {},
+           "window": win}
+    for name, cls, disc in (("ekf", EKF, "rk4"), ("ukf", UKF, "rk4"), ("ekf_euler", EKF, "euler")):
+        x_hat, p_diag, wall, f = timed_run(lambda cls=cls, disc=disc: _estimator(cls, pre.plant, discretisation=disc),
+                                           u, z, cfg.repeats)
+        est = estimate_matrix(x_hat, dtr)
+        res["est"][name], res["p_diag"][name] = est, p_diag
+        res["metrics"][name] = state_metrics(t, truth, est, t_window=win)
+        res["runtime_s"][name] = wall
+        res["recoveries"][name] = f.recoveries
+    res["segments"] = segments_report(t, res["est"]["ekf"][:, 6], truth[:, 6], traj, sched, cfg.a_duration)
+    res["segments_ukf"] = segments_report(t, res["est"]["ukf"][:, 6], truth[:, 6], traj, sched, cfg.a_duration)
+    res["running_rmse"] = {k: running_rmse(res["est"][k] - truth) for k in ("ekf", "ukf")}
+    conv = t > 0.5
+    res["running_rmse_converged"] = {k: running_rmse((res["est"][k] - truth)[conv]) for k in ("ekf", "ukf")}
+    # The end-of-sample load torque, for the record: what the sample-average scoring removes.
+    keep = t > 0.5
+    res["t_l_end_minus_mean"] = float(np.mean(traj["t_l"][keep] - traj["t_l_mean"][keep]))
+    res["filterpy"] = filterpy_reference(pre, u, z, res["est"], cfg)
+    return res
+
+
+def filterpy_reference(pre, u, z, est: dict, cfg: Config) -> dict:
+    version = _filterpy_ref.available()
+    if version is None:
+        return {"version": None, "filterpy_ekf": None, "filterpy_ukf": None}
+    n = u.shape[0] if cfg.filterpy_steps is None else min(cfg.filterpy_steps, u.shape[0])
+    d = pre.plant.drivetrain
+    m = pre.plant.motor.pack(d.j_eqv, d.c_v)
+    out = {"version": version}
+    for kind in ("ekf", "ukf"):
+        x_hat, wall = _filterpy_ref.run_filterpy(kind, m, u[:n], z[:n], DEFAULT_X0, DEFAULT_P0, PAPER_Q, PAPER_R, 1e-3)
+        diff = np.abs(x_hat - est[kind][:n, :6]).max(axis=0)
+        out[f"filterpy_{kind}"] = {"runtime_s": wall * u.shape[0] / n, "steps_timed": n,
+                                   "us_per_step": wall / n * 1e6,
+                                   "max_abs_diff_vs_railgym": dict(zip(STATES[:6], diff.tolist(), strict=True))}
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------
+# A: the torque-step run.
+# ----------------------------------------------------------------------------------------------------
+
+STEP_COMMANDS = (30.0, 80.0, -40.0, 30.0)
+
+
+def experiment_a_steps(pre, cfg: Config) -> dict:
+    n_seg = int(round(cfg.steps_segment_s / pre.drive.sample_period))
+    cmd = np.repeat(np.array(STEP_COMMANDS), n_seg)
+    traj = Simulator(pre.plant, RailSchedule.constant("dry"), drive=pre.drive).run_torque(cmd)
+    u, z = _inputs(traj, NOISE_SEED_STEPS)
+    t = traj["t"]
+    x_hat, p_diag, wall, f = timed_run(lambda: _estimator(EKF, pre.plant), u, z, 1)
+    truth = truth_matrix(traj)
+    est = estimate_matrix(x_hat, pre.plant.drivetrain)
+    err = est - truth
+    steps = []
+    for k in range(1, len(STEP_COMMANDS)):
+        te, tn = k * cfg.steps_segment_s, (k + 1) * cfg.steps_segment_s
+        jump = float(traj["t_l_mean"][k * n_seg + n_seg // 2] - traj["t_l_mean"][k * n_seg - 1])
+        w = (t > te) & (t <= tn)
+        steps.append({"t_s": te, "command_from_nm": STEP_COMMANDS[k - 1], "command_to_nm": STEP_COMMANDS[k],
+                      "t_l_jump_nm": jump,
+                      "t_l_settle_2pct_s": settling_time(t, err[:, 5], te, tn, 0.02 * abs(jump)),
+                      "speed_settle_0.1_s": settling_time(t, err[:, 4], te, tn, 0.1),
+                      "max_abs_speed_error": float(np.abs(err[w, 4]).max()),
+                      "max_abs_t_l_error": float(np.abs(err[w, 5]).max())})
+    return {"traj": traj, "truth": truth, "est": est, "p_diag": p_diag, "u": u, "z": z,
+            "metrics": state_metrics(t, truth, est, t_window=cfg.steps_segment_s), "runtime_s": wall,
+            "recoveries": f.recoveries, "steps": steps}
+
+
+# ----------------------------------------------------------------------------------------------------
+# B: low speed.
+# ----------------------------------------------------------------------------------------------------
+
+
+def experiment_b(pre, cfg: Config) -> dict:
+    rig = RollerRig()
+    r = run_low_speed(pre, duration=cfg.b_duration, steps=cfg.b_steps, rig=rig, seed=NOISE_SEED_B)
+    traj, e = r["plant"], r["est"]
+    t = traj["t"]
+    truth = truth_matrix(traj)
+    x_hat = np.column_stack([e[c] for c in ("i_sa_hat", "i_sb_hat", "psi_ra_hat", "psi_rb_hat", "omega_m_hat",
+                                            "T_L_hat")])
+    est = estimate_matrix(x_hat, pre.plant.drivetrain)
+    u = np.ascontiguousarray(np.c_[traj["u_sa"], traj["u_sb"]])
+    z = np.ascontiguousarray(np.c_[e["z_a"], e["z_b"]])
+    # The EKF replayed offline on the loop's record from the same start: identical estimates (a check
+    # that the loop runs the library's filter), and its run time.
+    replay, _, wall, _ = timed_run(lambda: EKF.from_plant(r["plant_params"], ts=r["ts"], x0=r["x0_est"],
+                                                          P0=r["P0_est"]), u, z, cfg.repeats)
+    events = [s for s, _ in cfg.b_steps[1:]]
+    bounds = events + [cfg.b_duration]
+    speed_err = est[:, 4] - truth[:, 4]
+    track_err = e["omega_ref"] - truth[:, 4]
+    reversals = []
+    for k, te in enumerate(events):
+        w = (t > te) & (t <= bounds[k + 1])
+        reversals.append({"t_s": te, "to_rad_s": float(cfg.b_steps[k + 1][1]),
+                          "estimate_settle_s": settling_time(t, speed_err, te, bounds[k + 1], B_SPEED_LIMIT),
+                          "tracking_settle_s": settling_time(t, track_err, te, bounds[k + 1], B_SPEED_LIMIT),
+                          "max_abs_estimate_error": float(np.abs(speed_err[w]).max()),
+                          "max_abs_tracking_error": float(np.abs(track_err[w]).max())})
+    return {"traj": traj, "est_log": e, "truth": truth, "est": est, "u": u, "z": z, "x0_est": r["x0_est"],
+            "P0_est": r["P0_est"], "metrics": state_metrics(t, truth, est, t_window=events[0] if events else t[-1]),
+            "runtime_s": wall, "loop_wall_s": r["wall_s"], "recoveries": r["recoveries"],
+            "replay_max_abs_diff": float(np.abs(replay - x_hat).max()), "reversals": reversals,
+            "rig": {"mass_kg": rig.mass, "load_damping_n_s_per_m": rig.load_damping, "j_total_kg_m2": r["j_total"],
+                    "speed_pi_kp": r["gains"][0], "speed_pi_ki": r["gains"][1],
+                    "torque_limit_nm": r["torque_limit"]},
+            "plant_params": r["plant_params"], "plant_substeps_per_sample": r["substeps"] / t.size,
+            "window": events[0] if events else float(t[-1])}
+
+
+# ----------------------------------------------------------------------------------------------------
+# D: robustness.
+# ----------------------------------------------------------------------------------------------------
+
+
+def _diverged(m: dict) -> bool:
+    w = m["omega_m"]
+    return bool(m["recoveries"] > 0 or not np.isfinite(w["rmse_converged"]) or w["rmse_converged"] > w["scale"])
+
+
+def experiment_d(pre, a: dict, b: dict) -> dict:
+    """The seven cases, EKF and UKF, on A's inputs and on B's record.
+
+    On A's inputs the filters start *warm*, at the plant's known initial state (unmagnetised, at the
+    vehicle's speed: ``x0 = [0, 0, 0, 0, V n_i / r, 0]``), so that the figures measure the steady effect of
+    the parameter error; the cold start of A (x0 = 0) is run too and reported under ``cold_start`` with a
+    ``diverged`` flag (a mismatched model can lose the initial convergence from x0 = 0). On B's record they
+    start where B's EKF started.
+    """
+    x0_a = np.r_[pre.plant.initial_state()[:5], 0.0]
+    out = {"cases": [c[0] for c in D_CASES], "x0_supply_run": x0_a, "supply_run": {}, "cold_start": {},
+           "low_speed_record": {}}
+    t_a, t_b = a["run"]["traj"]["t"], b["traj"]["t"]
+    plant_b = b["plant_params"]
+    runs = (("supply_run", pre.plant, a["run"]["u"], a["run"]["z"], t_a, a["truth"], a["window"], {"x0": x0_a}),
+            ("cold_start", pre.plant, a["run"]["u"], a["run"]["z"], t_a, a["truth"], a["window"], {}),
+            ("low_speed_record", plant_b, b["u"], b["z"], t_b, b["truth"], b["window"],
+             {"x0": b["x0_est"], "P0": b["P0_est"]}))
+    for kind, cls in (("ekf", EKF), ("ukf", UKF)):
+        for case, param, factor in D_CASES:
+            for key, plant, u, z, t, truth, window, start in runs:
+                f = _estimator(cls, plant, case_param=param, factor=factor, **start)
+                est = estimate_matrix(f.run(u, z), pre.plant.drivetrain)
+                m = state_metrics(t, truth, est, t_window=window)
+                m["recoveries"] = f.recoveries
+                m["diverged"] = _diverged(m)
+                out[key].setdefault(kind, {})[case] = m
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------
+# Summary, acceptance, report, run.
+# ----------------------------------------------------------------------------------------------------
+
+
+def _with(metrics: dict, **extra) -> dict:
+    return {**metrics, **extra}
+
+
+def acceptance(summary: dict) -> dict:
+    """Issue 3's acceptance numbers, measured (plus one extra check on B's speed tracking)."""
+    a = summary["A"]["ekf"]
+    w, tl = a["omega_m"], a["T_L"]
+    seg = max(s["max_rel_error_last_second"] for s in summary["A"]["segments"])
+    rev = summary["B"]["reversals"]
+
+    def worst(key):
+        vals = [r[key] for r in rev]
+        return None if not vals or any(v is None for v in vals) else max(vals)
+
+    def check(value, limit, unit, definition, issue=True):
+        ok = value is not None and value <= limit
+        return {"value": value, "limit": limit, "pass": bool(ok), "unit": unit, "definition": definition,
+                "issue_3": issue}
+
+    return {
+        "A_speed_rmse": check(w["rmse_converged"], 0.005 * w["scale"], "rad/s",
+                              "EKF speed RMSE after 0.5 s <= 0.5 % of the maximum speed"),
+        "A_T_L_rmse": check(tl["rmse_converged"], 0.02 * tl["scale"], "N m",
+                            "EKF T_L RMSE after 0.5 s (vs the sample-average load torque) <= 2 % of max |T_L|"),
+        "A_F_a_last_second": check(seg, 0.05, "-", "worst |F_hat - F| / |F| over the last second of each rail "
+                                   "segment (F the sample-average adhesion force) <= 5 %"),
+        "B_speed_error_settling": check(worst("estimate_settle_s"), B_SETTLE_LIMIT, "s",
+                                        "after each reversal |omega_hat - omega| stays below 0.2 rad/s within 1 s"),
+        "B_speed_tracking_settling": check(worst("tracking_settle_s"), B_SETTLE_LIMIT, "s",
+                                           "extra: after each reversal |omega_ref - omega| stays below 0.2 rad/s "
+                                           "within 1 s (the sensorless loop itself)", issue=False),
+    }
+
+
+def build_summary(pre, cfg: Config, ac: dict, steps: dict, b: dict, d: dict) -> dict:
+    fp = ac["filterpy"]
+    eu, rk = ac["metrics"]["ekf_euler"], ac["metrics"]["ekf"]
+    summary = {
+        "config": {"preset": pre.name, "sample_period_s": 1e-3, "vehicle_speed_mps": pre.plant.vehicle.speed,
+                   "a_duration_s": cfg.a_duration, "segment_s": cfg.segment_s, "b_duration_s": cfg.b_duration,
+                   "b_speed_steps": [list(s) for s in cfg.b_steps], "noise_seeds": {"A": NOISE_SEED_A,
+                   "A_torque_steps": NOISE_SEED_STEPS, "B": NOISE_SEED_B}, "t_skip_s": 0.5,
+                   "convergence_band": "2 % of max |truth| over the run, within the initial window up to the "
+                                       "first disturbance (A: first rail change; torque steps: first step; "
+                                       "B: first reversal)",
+                   "truth_for_T_L_and_F_a": "sample average over each 1 ms sample (work integral)"},
+        "A": {
+            "ekf": _with(rk, runtime_s=ac["runtime_s"]["ekf"], recoveries=ac["recoveries"]["ekf"]),
+            "ekf_euler": _with(eu, runtime_s=ac["runtime_s"]["ekf_euler"], recoveries=ac["recoveries"]["ekf_euler"]),
+            "euler_bias": {"T_L_nm": eu["T_L"]["mean_error_converged"],
+                           "omega_m_rad_s": eu["omega_m"]["mean_error_converged"],
+                           "rk4_T_L_nm": rk["T_L"]["mean_error_converged"],
+                           "rk4_omega_m_rad_s": rk["omega_m"]["mean_error_converged"]},
+            "segments": ac["segments"],
+            "t_l_end_of_sample_minus_sample_mean_nm": ac["t_l_end_minus_mean"],
+            "simulation_s": ac["run"]["sim_s"],
+            "torque_steps": {"ekf": _with(steps["metrics"], runtime_s=steps["runtime_s"],
+                                          recoveries=steps["recoveries"]),
+                             "commands_nm": list(STEP_COMMANDS), "step_every_s": cfg.steps_segment_s,
+                             "steps": steps["steps"]},
+        },
+        "B": {"ekf": _with(b["metrics"], runtime_s=b["runtime_s"], recoveries=b["recoveries"]),
+              "reversals": b["reversals"], "rig": b["rig"], "loop_wall_s": b["loop_wall_s"],
+              "replay_max_abs_diff": b["replay_max_abs_diff"],
+              "plant_substeps_per_sample": b["plant_substeps_per_sample"]},
+        "C": {"ekf": _with(rk, runtime_s=ac["runtime_s"]["ekf"], recoveries=ac["recoveries"]["ekf"]),
+              "ukf": _with(ac["metrics"]["ukf"], runtime_s=ac["runtime_s"]["ukf"], recoveries=ac["recoveries"]["ukf"]),
+              "filterpy_version": fp["version"], "filterpy_ekf": fp["filterpy_ekf"], "filterpy_ukf": fp["filterpy_ukf"],
+              "n_steps": int(ac["run"]["u"].shape[0]), "segments_ukf": ac["segments_ukf"],
+              "paper_table3_matlab_s": {"ekf": 2.6, "ukf": 9.2}},
+        "D": {"cases": d["cases"], "start": "warm: x0 = the plant's initial state (see cold_start for x0 = 0)",
+              "x0": d["x0_supply_run"], "ekf": d["supply_run"]["ekf"], "ukf": d["supply_run"]["ukf"],
+              "cold_start": d["cold_start"], "low_speed_record": d["low_speed_record"]},
+    }
+    summary["acceptance"] = acceptance(summary)
+    return summary
+
+
+def _fmt(v, spec=".3g"):
+    return "n/a" if v is None else format(v, spec)
+
+
+def report(summary: dict) -> str:
+    """A short markdown report: RMSE table, run-time table, robustness, acceptance checks."""
+    a, b, c, d = summary["A"], summary["B"], summary["C"], summary["D"]
+    from railgym.experiments.estimator_metrics import UNITS
+
+    cols = (("A EKF", a["ekf"]), ("C UKF", c["ukf"]), ("A EKF Euler", a["ekf_euler"]),
+            ("A torque steps EKF", a["torque_steps"]["ekf"]), ("B low speed EKF", b["ekf"]))
+    lines = ["### RMSE after 0.5 s (T_L, F_a against the sample-average truth); convergence time [s]", "",
+             "| state | unit | " + " | ".join(n for n, _ in cols) + " |", "|---|---|" + "---|" * len(cols)]
+    for s, unit in zip(STATES, UNITS, strict=True):
+        cells = [f"{_fmt(m[s]['rmse_converged'])} ({_fmt(m[s]['convergence_time_s'], '.3f')})" for _, m in cols]
+        lines.append(f"| {s} | {unit} | " + " | ".join(cells) + " |")
+    n = c["n_steps"]
+    lines += ["", f"### Run time, {n:,} steps of 1 ms (Table 3; paper: Matlab, hardware unknown)", "",
+              "| estimator | this machine [s] | us/step | paper [s] |", "|---|---|---|---|"]
+    for name, key, paper in (("EKF (railgym)", "ekf", 2.6), ("UKF (railgym)", "ukf", 9.2)):
+        rt = c[key]["runtime_s"]
+        lines.append(f"| {name} | {rt:.4f} | {rt / n * 1e6:.2f} | {paper} |")
+    for key in ("filterpy_ekf", "filterpy_ukf"):
+        fp = c[key]
+        if fp is None:
+            lines.append(f"| {key} | not installed | | |")
+        else:
+            note = "" if fp["steps_timed"] == n else f" (timed on {fp['steps_timed']} steps, scaled)"
+            lines.append(f"| {key.replace('_', ' ')} {c['filterpy_version']}{note} | {fp['runtime_s']:.3f} | "
+                         f"{fp['us_per_step']:.1f} | |")
+    lines += ["", "### D: robustness, RMSE after 0.5 s: speed [rad/s] / T_L [N m] / F_a [N]", "",
+              "| case | EKF A (warm) | UKF A (warm) | EKF B record | A cold start (x0 = 0): EKF, UKF |",
+              "|---|---|---|---|---|"]
+    for case in d["cases"]:
+        cells = []
+        for m in (d["ekf"][case], d["ukf"][case], d["low_speed_record"]["ekf"][case]):
+            cells.append(" / ".join(_fmt(m[s]["rmse_converged"]) for s in ("omega_m", "T_L", "F_a")))
+        cold = [d["cold_start"][k][case] for k in ("ekf", "ukf")]
+        cells.append(", ".join("diverged" if m["diverged"] else "converged" for m in cold))
+        lines.append(f"| {case} | " + " | ".join(cells) + " |")
+    eb = a["euler_bias"]
+    lines += ["", f"Euler as printed: mean error after 0.5 s T_L {eb['T_L_nm']:+.1f} N m, speed "
+                  f"{eb['omega_m_rad_s']:+.2f} rad/s (rk4: {eb['rk4_T_L_nm']:+.3f} N m, "
+                  f"{eb['rk4_omega_m_rad_s']:+.4f} rad/s).",
+              "", "### Acceptance (issue 3)", "", "| check | measured | limit | pass |", "|---|---|---|---|"]
+    for name, chk in summary["acceptance"].items():
+        tag = "" if chk["issue_3"] else " (extra)"
+        lines.append(f"| {name}{tag} | {_fmt(chk['value'], '.4g')} {chk['unit']} | {chk['limit']:.4g} {chk['unit']} | "
+                     f"{'PASS' if chk['pass'] else 'FAIL'} |")
+    return "\n".join(lines)
+
+
+def run(out="out/estimators", *, quick: bool = False, figures: bool = True, csv: bool = True) -> dict:
+    """Run A-D, write figures, CSV trajectories and ``summary.json`` into ``out``; return the summary.
+
+    ``quick``: the shortened ``QUICK`` configuration (A over four 2 s segments, B over one reversal,
+    filterpy timed on 500 steps and scaled), for tests.
+    """
+    from railgym.experiments import estimator_figures
+    from railgym.io import write_json
+
+    t_start = time.perf_counter()
+    cfg = QUICK if quick else FULL
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    pre = get_preset("paper")
+    clock = {}
+
+    def timed(name, fn, *args):
+        t0 = time.perf_counter()
+        res = fn(*args)
+        clock[name] = time.perf_counter() - t0
+        return res
+
+    ac = timed("A_C", experiment_a_c, pre, cfg)
+    steps = timed("A_torque_steps", experiment_a_steps, pre, cfg)
+    b = timed("B", experiment_b, pre, cfg)
+    d = timed("D", experiment_d, pre, ac, b)
+    summary = build_summary(pre, cfg, ac, steps, b, d)
+    if csv:
+        summary["csv"] = timed("csv", estimator_figures.write_csvs, out, ac, steps, b, d)
+    if figures:
+        summary["figures"] = timed("figures", estimator_figures.write_figures, out, pre, cfg, ac, steps, b, d,
+                                   summary["C"])
+    summary["stage_wall_s"] = clock
+    summary["wall_time_s"] = time.perf_counter() - t_start
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+__all__ = ["run", "report", "acceptance", "Config", "FULL", "QUICK", "experiment_a_c", "experiment_a_steps",
+           "experiment_b", "experiment_d"]
