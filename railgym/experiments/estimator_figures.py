@@ -78,10 +78,14 @@ def fig_adhesion_curves(out: Path, ac: dict, plant) -> None:
         ax[1].plot(xl, polach_force(xl, v, cond, plant.contact) / 1e3, color=SEG_COLORS[s["name"]],
                    label=f"{s['name']}: peak {peak(cond, v, plant.contact)[1] / 1e3:.1f} kN")
         w = (t > max(s["t_start_s"], 0.5)) & (t <= s["t_end_s"])
-        ax[1].plot(traj["creepage"][w][::50], traj["f_a_mean"][w][::50] / 1e3, ".", ms=3,
+        ax[1].plot(traj["creepage"][w][::500], traj["f_a_mean"][w][::500] / 1e3, "o", ms=6, mec="k",
                    color=SEG_COLORS[s["name"]])
-    ax[1].set(xscale="log", xlabel="creepage [-]", ylabel="adhesion force per wheel [kN]",
-              title=f"(b) V = {v:g} m/s (paper preset); dots: experiment A's operating points")
+    xo, fo = float(np.mean(traj["creepage"][t > 0.5])), float(np.mean(traj["f_a_mean"][t > 0.5]))
+    ax[1].annotate(f"experiment A: creepage {xo:.2g}, F_a {fo:.0f} N\n(far below every peak)", (xo, fo / 1e3),
+                   xytext=(2e-5, 3.0), arrowprops={"arrowstyle": "->"}, fontsize=8)
+    ax[1].set(xscale="log", yscale="log", ylim=(1e-2, 50), xlabel="creepage [-]",
+              ylabel="adhesion force per wheel [kN]",
+              title=f"(b) V = {v:g} m/s (paper preset), log-log; dots: experiment A's operating points")
     ax[1].legend(fontsize=8)
     _grid(ax)
     save_figure(fig, out / "fig03_adhesion_curves.png")
@@ -301,6 +305,8 @@ def fig_c(out: Path, ac: dict, summary_c: dict | None = None) -> None:
         a.set(ylabel=f"|e_{STATES[j]}| [{UNITS[j]}]")
     ax[0, 0].legend(fontsize=8)
     ax[3, 1].axis("off")
+    ax[2, 1].xaxis.set_tick_params(labelbottom=True)
+    ax[2, 1].set_xlabel("time [s]")
     for a in ax[3]:
         a.set_xlabel("time [s]")
     fig.suptitle("Experiment C: absolute estimation errors (Figs 23-26), log-log")
@@ -341,16 +347,17 @@ def fig_robustness(out: Path, d: dict) -> None:
     import matplotlib.pyplot as plt
 
     cases = d["cases"]
-    series = (("EKF, A inputs", d["supply_run"]["ekf"], C_EKF), ("UKF, A inputs", d["supply_run"]["ukf"], C_UKF),
-              ("EKF, B record", d["low_speed_record"]["ekf"], "tab:green"))
+    series = (("EKF, A inputs (after 0.5 s)", d["supply_run"]["ekf"], C_EKF, "rmse_converged"),
+              ("UKF, A inputs (after 0.5 s)", d["supply_run"]["ukf"], C_UKF, "rmse_converged"),
+              ("EKF, B record (steady parts)", d["low_speed_record"]["ekf"], "tab:green", "rmse_steady"))
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.5), layout="constrained")
     x = np.arange(len(cases))
     wdt = 0.27
     for a, s in zip(ax, ("omega_m", "T_L", "F_a"), strict=True):
-        for k, (lab, m, col) in enumerate(series):
-            a.bar(x + (k - 1) * wdt, [m[c][s]["rmse_converged"] for c in cases], wdt, color=col, label=lab)
+        for k, (lab, m, col, key) in enumerate(series):
+            a.bar(x + (k - 1) * wdt, [m[c][s][key] for c in cases], wdt, color=col, label=lab)
         a.set_xticks(x, cases, rotation=30, ha="right")
-        a.set(yscale="log", title=f"RMSE after 0.5 s: {s} [{UNITS[STATES.index(s)]}]")
+        a.set(yscale="log", title=f"RMSE {s} [{UNITS[STATES.index(s)]}]")
     ax[0].legend(fontsize=8)
     fig.suptitle("Experiment D: estimator parameters off by +-20 % (plant unchanged)")
     _grid(ax)

@@ -17,7 +17,9 @@ Definitions (``state_metrics``):
   0.0 if none does, ``None`` if the error is outside the band at the window's end. The window ends at the
   first scheduled disturbance (a rail-condition change, a torque step or a speed reversal), so the figure
   is the time to the initial convergence, not to the recovery from a later transient;
-* ``scale``, ``band`` (2 % of it), ``mean_error_converged`` (bias), ``max_abs_error_converged``.
+* ``scale``, ``band`` (2 % of it), ``mean_error_converged`` (bias), ``max_abs_error_converged``;
+* ``rmse_steady`` (only where a ``steady`` mask is given, e.g. experiment B without the 1.5 s after each
+  reversal): the RMSE over the steady parts of a run with transients.
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ def convergence_time(t: np.ndarray, err: np.ndarray, band: float, t_window: floa
 
 
 def state_metrics(t: np.ndarray, truth: np.ndarray, est: np.ndarray, *, t_window: float,
-                  t_skip: float = T_SKIP, band: float = BAND) -> dict:
+                  t_skip: float = T_SKIP, band: float = BAND, steady: np.ndarray | None = None) -> dict:
     """Per-state metrics (module doc) of ``est`` against ``truth`` (both (n, 7))."""
     err = est - truth
     keep = t > t_skip
@@ -70,6 +72,8 @@ def state_metrics(t: np.ndarray, truth: np.ndarray, est: np.ndarray, *, t_window
             "scale": scale,
             "band": band * scale,
         }
+        if steady is not None:
+            out[name]["rmse_steady"] = float(np.sqrt(np.mean(e[steady] ** 2)))
     return out
 
 

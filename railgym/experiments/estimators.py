@@ -18,14 +18,31 @@ sample-average truth (``estimator_metrics``).
   the second run drives the same plant through the preset's RFOC torque drive (true flux as the flux
   source, the estimator open loop as in the supply run) with torque-command steps 30 -> 80 -> -40 -> 30 N m
   at 2 s intervals, and the EKF filters its voltages and currents.
-* **B** (Figs 13-17). Sensorless low speed on a roller rig: ``railgym.experiments.low_speed``.
+* **B** (Figs 13-17). Sensorless low speed, 6 -> -6 rad/s at 4 s -> 6 rad/s at 14 s, 20 s: a speed PI on
+  the EKF's speed through the RFOC drive with the EKF as its flux source, one compiled loop per sample, on
+  a roller rig (dynamic vehicle of 500 kg equivalent roller mass and a viscous load of 20 N m at 6 rad/s),
+  since the constant-speed vehicle cannot reverse: ``railgym.experiments.low_speed`` says why this mass.
+  The EKF starts at the known magnetised standstill state; the speed error's settling after each
+  reversal is the acceptance figure, and the tracking error's too (an extra check).
 * **C** (Figs 18-30, Table 3). EKF and UKF on A's inputs: trajectories, errors, running RMSE, an RMSE
   table per state, the run times of both (one compiled call over the whole run, best of ``repeats``) and of
   filterpy 2.0.0's EKF and UKF on the same inputs (``_filterpy_ref``).
 * **D** (robustness). The estimator's R_r, R_s and J_eqv each off by +-20 % (the plant unchanged), on A's
   inputs, and also offline on B's recorded voltages and currents: at constant speed (A) the inertia never
   acts, so J_eqv errors only show where the speed changes (open loop: the mismatched estimate does not
-  feed back into the drive there).
+  feed back into the drive there). On A's inputs the filters start warm (``experiment_d``).
+
+Output in ``out``: the figures of ``estimator_figures.FIGURES`` (PNG), CSV trajectories
+(``A_C_supply_run.csv``: inputs, truth, EKF / UKF / Euler-EKF estimates; ``A_torque_steps.csv``;
+``B_low_speed.csv``; ``C_running_rmse.csv``, every 10 ms; ``D_robustness.csv``, one row per case) and
+``summary.json``: per experiment ("A" ... "D") and estimator ("ekf", "ukf"; D nests its cases) and state
+(``estimator_metrics.STATES``) "rmse", "rmse_converged", "convergence_time_s" and the rest of
+``estimator_metrics.state_metrics``; each estimator's "runtime_s"; C's "filterpy_ekf" / "filterpy_ukf"
+run times; the "acceptance" block (``estimator_report.acceptance``).
+
+Wall time on the 2-core machine this was built on, kernels cached: about 35-40 s (A + C 11 s, most of it
+filterpy's UKF at about 250 us per step; B 4-5 s, the stiff low-speed creep needs about 200 RK4 substeps
+per sample; D 5 s; figures 11-15 s). A cold numba cache adds about 15-20 s.
 """
 
 from __future__ import annotations
@@ -47,6 +64,7 @@ from railgym.experiments.estimator_metrics import (
     state_metrics,
     truth_matrix,
 )
+from railgym.experiments.estimator_report import B_SPEED_LIMIT, acceptance, report
 from railgym.experiments.low_speed import RollerRig, run_low_speed
 from railgym.physics.rail import RailSchedule
 from railgym.physics.simulation import Simulator
@@ -56,8 +74,7 @@ NOISE_SEED_A, NOISE_SEED_STEPS, NOISE_SEED_B = 20240611, 3, 2
 CONDITION_ORDER = ("dry", "wet", "low", "very_low")
 D_CASES = (("nominal", None, 1.0), ("R_r+20%", "r_r", 1.2), ("R_r-20%", "r_r", 0.8), ("R_s+20%", "r_s", 1.2),
            ("R_s-20%", "r_s", 0.8), ("J_eqv+20%", "j_eqv", 1.2), ("J_eqv-20%", "j_eqv", 0.8))
-B_SPEED_LIMIT = 0.2  # rad/s, issue 3
-B_SETTLE_LIMIT = 1.0  # s
+B_TRANSIENT_S = 1.5  # B's "steady" metrics leave out the first second and this long after each reversal
 
 
 @dataclass(frozen=True)
@@ -245,6 +262,9 @@ def experiment_b(pre, cfg: Config) -> dict:
                                                           P0=r["P0_est"]), u, z, cfg.repeats)
     events = [s for s, _ in cfg.b_steps[1:]]
     bounds = events + [cfg.b_duration]
+    steady = t > 1.0
+    for te in events:
+        steady &= ~((t > te) & (t <= te + B_TRANSIENT_S))
     speed_err = est[:, 4] - truth[:, 4]
     track_err = e["omega_ref"] - truth[:, 4]
     reversals = []
@@ -256,7 +276,8 @@ def experiment_b(pre, cfg: Config) -> dict:
                           "max_abs_estimate_error": float(np.abs(speed_err[w]).max()),
                           "max_abs_tracking_error": float(np.abs(track_err[w]).max())})
     return {"traj": traj, "est_log": e, "truth": truth, "est": est, "u": u, "z": z, "x0_est": r["x0_est"],
-            "P0_est": r["P0_est"], "metrics": state_metrics(t, truth, est, t_window=events[0] if events else t[-1]),
+            "P0_est": r["P0_est"], "steady": steady,
+            "metrics": state_metrics(t, truth, est, t_window=events[0] if events else t[-1], steady=steady),
             "runtime_s": wall, "loop_wall_s": r["wall_s"], "recoveries": r["recoveries"],
             "replay_max_abs_diff": float(np.abs(replay - x_hat).max()), "reversals": reversals,
             "rig": {"mass_kg": rig.mass, "load_damping_n_s_per_m": rig.load_damping, "j_total_kg_m2": r["j_total"],
@@ -290,16 +311,17 @@ def experiment_d(pre, a: dict, b: dict) -> dict:
            "low_speed_record": {}}
     t_a, t_b = a["run"]["traj"]["t"], b["traj"]["t"]
     plant_b = b["plant_params"]
-    runs = (("supply_run", pre.plant, a["run"]["u"], a["run"]["z"], t_a, a["truth"], a["window"], {"x0": x0_a}),
-            ("cold_start", pre.plant, a["run"]["u"], a["run"]["z"], t_a, a["truth"], a["window"], {}),
-            ("low_speed_record", plant_b, b["u"], b["z"], t_b, b["truth"], b["window"],
+    ua, za = a["run"]["u"], a["run"]["z"]
+    runs = (("supply_run", pre.plant, ua, za, t_a, a["truth"], a["window"], None, {"x0": x0_a}),
+            ("cold_start", pre.plant, ua, za, t_a, a["truth"], a["window"], None, {}),
+            ("low_speed_record", plant_b, b["u"], b["z"], t_b, b["truth"], b["window"], b["steady"],
              {"x0": b["x0_est"], "P0": b["P0_est"]}))
     for kind, cls in (("ekf", EKF), ("ukf", UKF)):
         for case, param, factor in D_CASES:
-            for key, plant, u, z, t, truth, window, start in runs:
+            for key, plant, u, z, t, truth, window, steady, start in runs:
                 f = _estimator(cls, plant, case_param=param, factor=factor, **start)
                 est = estimate_matrix(f.run(u, z), pre.plant.drivetrain)
-                m = state_metrics(t, truth, est, t_window=window)
+                m = state_metrics(t, truth, est, t_window=window, steady=steady)
                 m["recoveries"] = f.recoveries
                 m["diverged"] = _diverged(m)
                 out[key].setdefault(kind, {})[case] = m
@@ -313,37 +335,6 @@ def experiment_d(pre, a: dict, b: dict) -> dict:
 
 def _with(metrics: dict, **extra) -> dict:
     return {**metrics, **extra}
-
-
-def acceptance(summary: dict) -> dict:
-    """Issue 3's acceptance numbers, measured (plus one extra check on B's speed tracking)."""
-    a = summary["A"]["ekf"]
-    w, tl = a["omega_m"], a["T_L"]
-    seg = max(s["max_rel_error_last_second"] for s in summary["A"]["segments"])
-    rev = summary["B"]["reversals"]
-
-    def worst(key):
-        vals = [r[key] for r in rev]
-        return None if not vals or any(v is None for v in vals) else max(vals)
-
-    def check(value, limit, unit, definition, issue=True):
-        ok = value is not None and value <= limit
-        return {"value": value, "limit": limit, "pass": bool(ok), "unit": unit, "definition": definition,
-                "issue_3": issue}
-
-    return {
-        "A_speed_rmse": check(w["rmse_converged"], 0.005 * w["scale"], "rad/s",
-                              "EKF speed RMSE after 0.5 s <= 0.5 % of the maximum speed"),
-        "A_T_L_rmse": check(tl["rmse_converged"], 0.02 * tl["scale"], "N m",
-                            "EKF T_L RMSE after 0.5 s (vs the sample-average load torque) <= 2 % of max |T_L|"),
-        "A_F_a_last_second": check(seg, 0.05, "-", "worst |F_hat - F| / |F| over the last second of each rail "
-                                   "segment (F the sample-average adhesion force) <= 5 %"),
-        "B_speed_error_settling": check(worst("estimate_settle_s"), B_SETTLE_LIMIT, "s",
-                                        "after each reversal |omega_hat - omega| stays below 0.2 rad/s within 1 s"),
-        "B_speed_tracking_settling": check(worst("tracking_settle_s"), B_SETTLE_LIMIT, "s",
-                                           "extra: after each reversal |omega_ref - omega| stays below 0.2 rad/s "
-                                           "within 1 s (the sensorless loop itself)", issue=False),
-    }
 
 
 def build_summary(pre, cfg: Config, ac: dict, steps: dict, b: dict, d: dict) -> dict:
@@ -388,58 +379,6 @@ def build_summary(pre, cfg: Config, ac: dict, steps: dict, b: dict, d: dict) -> 
     }
     summary["acceptance"] = acceptance(summary)
     return summary
-
-
-def _fmt(v, spec=".3g"):
-    return "n/a" if v is None else format(v, spec)
-
-
-def report(summary: dict) -> str:
-    """A short markdown report: RMSE table, run-time table, robustness, acceptance checks."""
-    a, b, c, d = summary["A"], summary["B"], summary["C"], summary["D"]
-    from railgym.experiments.estimator_metrics import UNITS
-
-    cols = (("A EKF", a["ekf"]), ("C UKF", c["ukf"]), ("A EKF Euler", a["ekf_euler"]),
-            ("A torque steps EKF", a["torque_steps"]["ekf"]), ("B low speed EKF", b["ekf"]))
-    lines = ["### RMSE after 0.5 s (T_L, F_a against the sample-average truth); convergence time [s]", "",
-             "| state | unit | " + " | ".join(n for n, _ in cols) + " |", "|---|---|" + "---|" * len(cols)]
-    for s, unit in zip(STATES, UNITS, strict=True):
-        cells = [f"{_fmt(m[s]['rmse_converged'])} ({_fmt(m[s]['convergence_time_s'], '.3f')})" for _, m in cols]
-        lines.append(f"| {s} | {unit} | " + " | ".join(cells) + " |")
-    n = c["n_steps"]
-    lines += ["", f"### Run time, {n:,} steps of 1 ms (Table 3; paper: Matlab, hardware unknown)", "",
-              "| estimator | this machine [s] | us/step | paper [s] |", "|---|---|---|---|"]
-    for name, key, paper in (("EKF (railgym)", "ekf", 2.6), ("UKF (railgym)", "ukf", 9.2)):
-        rt = c[key]["runtime_s"]
-        lines.append(f"| {name} | {rt:.4f} | {rt / n * 1e6:.2f} | {paper} |")
-    for key in ("filterpy_ekf", "filterpy_ukf"):
-        fp = c[key]
-        if fp is None:
-            lines.append(f"| {key} | not installed | | |")
-        else:
-            note = "" if fp["steps_timed"] == n else f" (timed on {fp['steps_timed']} steps, scaled)"
-            lines.append(f"| {key.replace('_', ' ')} {c['filterpy_version']}{note} | {fp['runtime_s']:.3f} | "
-                         f"{fp['us_per_step']:.1f} | |")
-    lines += ["", "### D: robustness, RMSE after 0.5 s: speed [rad/s] / T_L [N m] / F_a [N]", "",
-              "| case | EKF A (warm) | UKF A (warm) | EKF B record | A cold start (x0 = 0): EKF, UKF |",
-              "|---|---|---|---|---|"]
-    for case in d["cases"]:
-        cells = []
-        for m in (d["ekf"][case], d["ukf"][case], d["low_speed_record"]["ekf"][case]):
-            cells.append(" / ".join(_fmt(m[s]["rmse_converged"]) for s in ("omega_m", "T_L", "F_a")))
-        cold = [d["cold_start"][k][case] for k in ("ekf", "ukf")]
-        cells.append(", ".join("diverged" if m["diverged"] else "converged" for m in cold))
-        lines.append(f"| {case} | " + " | ".join(cells) + " |")
-    eb = a["euler_bias"]
-    lines += ["", f"Euler as printed: mean error after 0.5 s T_L {eb['T_L_nm']:+.1f} N m, speed "
-                  f"{eb['omega_m_rad_s']:+.2f} rad/s (rk4: {eb['rk4_T_L_nm']:+.3f} N m, "
-                  f"{eb['rk4_omega_m_rad_s']:+.4f} rad/s).",
-              "", "### Acceptance (issue 3)", "", "| check | measured | limit | pass |", "|---|---|---|---|"]
-    for name, chk in summary["acceptance"].items():
-        tag = "" if chk["issue_3"] else " (extra)"
-        lines.append(f"| {name}{tag} | {_fmt(chk['value'], '.4g')} {chk['unit']} | {chk['limit']:.4g} {chk['unit']} | "
-                     f"{'PASS' if chk['pass'] else 'FAIL'} |")
-    return "\n".join(lines)
 
 
 def run(out="out/estimators", *, quick: bool = False, figures: bool = True, csv: bool = True) -> dict:
