@@ -31,8 +31,9 @@ def benchmark_main(argv) -> int:
     ap.add_argument("--seeds", nargs="+", type=int, default=None)
     ap.add_argument("--episodes", type=int, default=1, help="episodes per controller, scenario and seed")
     ap.add_argument("--out", default="out/benchmark")
-    ap.add_argument("--policy", nargs=3, metavar=("ALGO", "MODEL_ZIP", "VECNORMALIZE_PKL"), default=None,
-                    help="evaluate this policy as 'rl' instead of the shipped one")
+    ap.add_argument("--policy", default=None, metavar="PREFIX",
+                    help="evaluate this policy as 'rl' instead of the shipped agents/policies/readhesion: a prefix "
+                         "(PREFIX.zip, PREFIX_vecnormalize.pkl, PREFIX.json) or a train.py run folder")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     controllers = args.controllers or list(controller_names())

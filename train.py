@@ -10,12 +10,15 @@ nothing is eval'd); ``--hyperparams key:value`` overrides single entries. Each r
 ``logs/<algo>/<env>_<n>/`` with ``config.yml`` (the final hyperparameters), ``args.yml``, ``command.txt``,
 ``checkpoints/`` (model + VecNormalize statistics every ``--save-freq`` steps), ``best_model.zip`` (by the
 EvalCallback on random training-distribution scenarios, never the held-out ``random:N < 100000``),
-``final_model.zip`` + ``vecnormalize.pkl``, and TensorBoard logs in ``tb/``.
+``final_model.zip`` + ``vecnormalize.pkl``, ``policy.json`` (algorithm, env options, residual base: what
+evaluate.py needs), and TensorBoard logs in ``tb/``. With the hyperparameter ``residual: {base: NAME,
+scale: S}`` the policy learns a multiplicative correction of a baseline controller (agents/residual.py).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import shlex
 import sys
@@ -87,14 +90,24 @@ def build_action_noise(spec: dict | None, n_actions: int):
     return cls(mean=np.zeros(n_actions), sigma=sigma * np.ones(n_actions))
 
 
-def make_vec_env(env_kwargs: dict, n_envs: int, seed: int):
+def make_vec_env(env_kwargs: dict, n_envs: int, seed: int, residual: dict | None = None):
+    """The batched railgym VecEnv (+ VecMonitor), wrapped for residual RL when ``residual`` is given."""
     from stable_baselines3.common.vec_env import VecMonitor
 
     from railgym.envs.sb3_vec import RailVecEnv
 
     env = RailVecEnv(n_envs, **env_kwargs)
     env.seed(seed)
-    return VecMonitor(env)
+    venv = VecMonitor(env)
+    if residual:
+        from agents.registry import make_controller
+        from agents.residual import ResidualVecEnv
+
+        unknown = sorted(set(residual) - {"base", "scale"})
+        if unknown:
+            raise SystemExit(f"residual: unknown key(s) {unknown}; allowed: base, scale")
+        venv = ResidualVecEnv(venv, make_controller(residual["base"], env), residual.get("scale", 0.5))
+    return venv
 
 
 def next_run_dir(log_folder: Path, algo: str, env_id: str) -> Path:
@@ -188,11 +201,12 @@ def main(argv=None) -> int:
     normalize = hp.pop("normalize", None)
     policy_kwargs = build_policy_kwargs(hp.pop("policy_kwargs", None))
     noise_spec = hp.pop("action_noise", None)
+    residual = hp.pop("residual", None)
 
     set_random_seed(seed)
-    env = make_vec_env(env_kwargs, n_envs, seed)
+    env = make_vec_env(env_kwargs, n_envs, seed, residual)
     # Selection on the training distribution: random scenarios drawn from other seeds (never random:N < 1e5).
-    eval_env = make_vec_env(env_kwargs, 1, seed + 10_000)
+    eval_env = make_vec_env(env_kwargs, 1, seed + 10_000, residual)
     if normalize:
         norm = {k: v for k, v in normalize.items()}
         if resume_from and resume_from[1] is not None:
@@ -227,6 +241,9 @@ def main(argv=None) -> int:
     model.save(str(run_dir / "final_model.zip"))
     if normalize:
         env.save(str(run_dir / "vecnormalize.pkl"))
+    # What evaluate.py needs to rebuild the controller: the algorithm, the env options, the residual base.
+    write_text(run_dir / "policy.json", json.dumps({"algo": algo, "env_kwargs": env_kwargs,
+                                                    "residual": residual}, indent=2))
     print(f"saved {run_dir / 'final_model.zip'} after {model.num_timesteps} steps")
     return 0
 

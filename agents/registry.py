@@ -6,12 +6,13 @@
 | creep_pi | PI on the creepage, fixed creep target | ``ground_speed_sensor=True`` |
 | sensorless_pi | re-adhesion PI on the estimator's outputs only | - |
 | pattern | torque cut and re-application on slip detection | - |
-| rl | the shipped PPO policy (agents/policies/) | ``history=4`` |
+| rl | the shipped policy (agents/policies/readhesion.*) | those in its .json |
 """
 
 from __future__ import annotations
 
 import importlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,19 +35,41 @@ CONTROLLERS: dict[str, ControllerSpec] = {
                                "PI on the creepage (ground-speed sensor), fixed creep target"),
     "sensorless_pi": ControllerSpec("sensorless_pi", "agents.sensorless_pi", "SensorlessPI", {},
                                     "re-adhesion PI on the EKF's outputs only"),
-    "pattern": ControllerSpec("pattern", "agents.pattern", "PatternControl", {},
+    "pattern": ControllerSpec("pattern", "agents.pattern", "PatternReadhesion", {},
                               "torque cut and re-application on slip detection"),
-    "rl": ControllerSpec("rl", "agents.rl", "SB3Policy", {"history": 4}, "the shipped PPO policy"),
+    "rl": ControllerSpec("rl", "agents.rl", "SB3Policy", {}, "the shipped RL policy (agents/policies/)"),
 }
 
-SHIPPED_POLICY = ("ppo", POLICY_DIR / "ppo_readhesion.zip", POLICY_DIR / "ppo_readhesion_vecnormalize.pkl")
+SHIPPED_POLICY = POLICY_DIR / "readhesion"  # readhesion.zip, readhesion_vecnormalize.pkl, readhesion.json
+
+
+def policy_files(prefix: Path) -> tuple[Path, Path, Path]:
+    """(model zip, VecNormalize statistics, description json) of a policy saved as ``prefix.zip``,
+    ``prefix_vecnormalize.pkl``, ``prefix.json`` -- or of a train.py run folder (its final model, whose
+    VecNormalize statistics are the ones saved with it)."""
+    prefix = Path(prefix)
+    if prefix.is_dir():
+        return prefix / "final_model.zip", prefix / "vecnormalize.pkl", prefix / "policy.json"
+    return (prefix.with_suffix(".zip"), prefix.parent / (prefix.name + "_vecnormalize.pkl"),
+            prefix.with_suffix(".json"))
+
+
+def policy_meta(prefix: Path | None = None) -> dict:
+    _, _, meta = policy_files(prefix or SHIPPED_POLICY)
+    if not meta.is_file():
+        raise ValueError(f"controller 'rl': no policy description at {meta}; train one with train.py (README)")
+    return json.loads(meta.read_text())
 
 
 def controller_names() -> tuple[str, ...]:
     return tuple(CONTROLLERS)
 
 
-def env_kwargs_for(name: str) -> dict:
+def env_kwargs_for(name: str, policy: Path | None = None) -> dict:
+    """The env options controller ``name`` needs (for ``rl``: those it was trained with)."""
+    if name == "rl":
+        kw = dict(policy_meta(policy).get("env_kwargs", {}))
+        return {k: v for k, v in kw.items() if k not in ("scenario", "preset")}
     return dict(_spec(name).env_kwargs)
 
 
@@ -56,15 +79,25 @@ def _spec(name: str) -> ControllerSpec:
     return CONTROLLERS[name]
 
 
-def make_controller(name: str, env, policy: tuple | None = None):
-    """Build controller ``name`` for ``env`` (its constants are read at construction)."""
+def make_controller(name: str, env, policy: Path | None = None):
+    """Build controller ``name`` for ``env`` (its constants are read at construction).
+
+    ``policy``: for ``rl``, the prefix of a saved policy (default: the shipped one, agents/policies/).
+    """
     spec = _spec(name)
     if name == "rl":
         from agents.rl import SB3Policy
 
-        algo, model, vn = policy or SHIPPED_POLICY
-        if not Path(model).is_file():
+        model, vn, _ = policy_files(policy or SHIPPED_POLICY)
+        meta = policy_meta(policy)
+        if not model.is_file():
             raise ValueError(f"controller 'rl': no policy at {model}; train one with train.py (see README)")
-        return SB3Policy.load(model, vn if vn and Path(vn).is_file() else None, algo=algo, name="rl")
+        pol = SB3Policy.load(model, vn if vn.is_file() else None, algo=meta["algo"], name="rl")
+        if meta.get("residual"):
+            from agents.residual import ResidualPolicy
+
+            base = make_controller(meta["residual"]["base"], env)
+            return ResidualPolicy(base, pol, meta["residual"].get("scale", 0.5), name="rl")
+        return pol
     cls = getattr(importlib.import_module(spec.module), spec.cls)
     return cls.from_env(env) if hasattr(cls, "from_env") else cls()

@@ -1,4 +1,7 @@
 # PPO hyperparameters, keyed by env id (rl-baselines3-zoo style). Values are YAML, never eval'd.
+# The shipped policy is a residual on the sensorless PI (agents/residual.py): a from-scratch policy over the
+# full +-3.6 kN m action range explores by slipping the wheel (on very-low rail the usable torque is 4 % of
+# the range); drop the `residual` entry to train one anyway.
 railgym/ReAdhesion-v0:
   env_kwargs:
     preset: traction
@@ -20,7 +23,10 @@ railgym/ReAdhesion-v0:
   clip_range: 0.2
   n_epochs: 10
   max_grad_norm: 0.5
+  residual:
+    base: sensorless_pi
+    scale: 0.5
   policy_kwargs:
     net_arch: [64, 64]
-    log_std_init: -1.0
+    log_std_init: -2.0
     activation_fn: tanh

@@ -52,7 +52,7 @@ def run(controllers, scenarios, seeds, out="out/benchmark", episodes: int = 1, p
     ctrls: dict[str, object] = {}
     for name, scen, seed in jobs:
         if name not in envs:
-            envs[name] = ReAdhesionEnv(**BASE_ENV, **env_kwargs_for(name))
+            envs[name] = ReAdhesionEnv(**BASE_ENV, **env_kwargs_for(name, policy))
             ctrls[name] = make_controller(name, envs[name], policy=policy)
         ep = run_episode(ctrls[name], envs[name], seed=seed, scenario=scen)
         rec = {"controller": name, **ep.record}

@@ -4,6 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -37,11 +38,18 @@ def test_policy_loads_and_predicts(tmp_path):
     p = run(["--algo", "ppo", "--n-timesteps", "256", "--n-envs", "2", "--run-dir", str(run_dir), "--no-progress",
              "--eval-freq", "0", "--hyperparams", "n_steps:128", "batch_size:64", "n_epochs:1"], tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
-    from agents.rl import SB3Policy
+    import json
+
+    from agents.registry import env_kwargs_for, make_controller
+    from agents.residual import ResidualPolicy
     from railgym.envs.readhesion import ReAdhesionEnv
     from railgym.evaluation import run_episode
 
-    pol = SB3Policy.load(run_dir / "final_model.zip", run_dir / "vecnormalize.pkl", algo="ppo")
-    env = ReAdhesionEnv(scenario="dry", history=4)
+    meta = json.loads((run_dir / "policy.json").read_text())
+    assert meta["algo"] == "ppo" and meta["residual"]["base"] == "sensorless_pi"  # hyperparams/ppo.yml
+    env = ReAdhesionEnv(scenario="dry", **env_kwargs_for("rl", run_dir))
+    pol = make_controller("rl", env, policy=run_dir)
+    assert isinstance(pol, ResidualPolicy)
     ep = run_episode(pol, env, seed=0, max_steps=50)
     assert ep.trace["torque_cmd_nm"].size == 50
+    assert np.all(np.abs(ep.trace["torque_cmd_nm"]) <= env.core.t_max)

@@ -1,0 +1,53 @@
+"""Residual RL: the composition law, the training wrapper and the evaluation policy agree."""
+
+import numpy as np
+import pytest
+
+from agents.no_control import NoControl
+from agents.residual import ResidualPolicy, ResidualVecEnv, augment, combine
+from railgym.envs.readhesion import ReAdhesionEnv
+from railgym.envs.sb3_vec import RailVecEnv
+
+
+def test_combine_is_multiplicative_and_clipped():
+    base = np.array([[0.5], [0.04], [-0.2], [0.9]])
+    res = np.array([[1.0], [-1.0], [0.5], [3.0]])  # the last is out of range: clipped to 1
+    out = combine(base, res, 0.5)
+    np.testing.assert_allclose(out[:, 0], [0.75, 0.02, -0.25, 1.0], rtol=1e-6)
+    np.testing.assert_array_equal(combine(base, np.zeros_like(base), 0.5), base.astype(np.float32))
+    with pytest.raises(ValueError, match="scale"):
+        ResidualPolicy(NoControl(), None, 1.5)
+
+
+class _Constant:
+    """A stand-in policy with a fixed residual; records what it saw."""
+
+    def __init__(self, value):
+        self.value = value
+        self.seen = []
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        self.seen.append(np.array(obs))
+        return np.full((obs.shape[0], 1), self.value, dtype=np.float32), state
+
+
+def test_wrapper_and_policy_apply_the_same_actions():
+    """Training (ResidualVecEnv) and evaluation (ResidualPolicy) compose identically: same seeds and the
+    same residual give the same observations and rewards step for step."""
+    venv = ResidualVecEnv(RailVecEnv(1, scenario="dry"), NoControl(), 0.5)
+    venv.seed(4)
+    obs = venv.reset()
+    env = ReAdhesionEnv(scenario="dry")
+    o, _ = env.reset(seed=4)
+    pol = ResidualPolicy(NoControl(), _Constant(-0.3), 0.5)
+    state, start = None, np.array([True])
+    for _ in range(30):
+        np.testing.assert_array_equal(obs[0, :-1], o)
+        a, state = pol.predict(o[None], state=state, episode_start=start)
+        start = np.array([False])
+        assert obs[0, -1] == pytest.approx(o[4])  # the base action (no control: the demand) is observed
+        obs, r, done, _ = venv.step(np.array([[-0.3]]))
+        o, r1, *_ = env.step(a[0])
+        assert r[0] == np.float32(r1)
+        np.testing.assert_allclose(a[0, 0], 0.85 * o[4], rtol=1e-6)  # (1 + 0.5 * -0.3) x the demand
+    assert augment(o[None], np.array([[0.1]])).shape == (1, 7)
