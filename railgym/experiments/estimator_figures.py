@@ -224,15 +224,22 @@ def fig_low_speed(out: Path, b: dict) -> None:
 
     tr, truth, est, e = b["traj"], b["truth"], b["est"], b["est_log"]
     t = tr["t"]
-    fig, ax = plt.subplots(2, 2, figsize=(12, 6.5), layout="constrained", sharex=True)
-    for a, j in zip(ax.ravel(), range(4), strict=True):
-        a.plot(t, truth[:, j], color=C_TRUE, lw=1.6, label="actual")
-        a.plot(t, est[:, j], "--", color=C_EKF, lw=1.0, label="EKF")
-        a.set(ylabel=f"{STATES[j]} [{UNITS[j]}]")
+    t_rev = b["reversals"][0]["t_s"] if b["reversals"] else 0.0
+    w = _window(t, t_rev - 0.5, t_rev + 1.5)
+    fig, ax = plt.subplots(3, 2, figsize=(12, 9), layout="constrained")
+    for a, j in zip(ax[:2].ravel(), range(4), strict=True):
+        a.plot(t[w], truth[w, j], color=C_TRUE, lw=1.6, label="actual")
+        a.plot(t[w], est[w, j], "--", color=C_EKF, lw=1.0, label="EKF")
+        a.axvline(t_rev, color="grey", lw=0.8)
+        a.set(ylabel=f"{STATES[j]} [{UNITS[j]}]", xlabel="time [s]")
         a.legend(fontsize=8, loc="upper right")
-    for a in ax[1]:
-        a.set_xlabel("time [s]")
-    fig.suptitle("Experiment B, sensorless low speed on a roller rig: currents (Fig. 13) and rotor fluxes (Fig. 14)")
+    for a, j in zip(ax[2], (0, 2), strict=True):
+        a.plot(t, est[:, j] - truth[:, j], color=C_EKF, lw=0.6, label=f"e_{STATES[j]}")
+        a.plot(t, est[:, j + 1] - truth[:, j + 1], color=C_UKF, lw=0.6, alpha=0.8, label=f"e_{STATES[j + 1]}")
+        a.set(ylabel=f"error [{UNITS[j]}]", xlabel="time [s]", title="estimation errors, whole run")
+        a.legend(fontsize=8, loc="upper right")
+    fig.suptitle(f"Experiment B, sensorless low speed on a roller rig: currents (Fig. 13) and rotor fluxes (Fig. 14) "
+                 f"around the reversal at {t_rev:g} s (the phase sequence reverses)")
     _grid(ax)
     save_figure(fig, out / "figB_currents_fluxes.png")
     plt.close(fig)
@@ -283,9 +290,9 @@ def fig_c(out: Path, ac: dict, summary_c: dict | None = None) -> None:
     ax[0, 0].legend(fontsize=8)
     for a, lo, hi in ((ax[3, 0], 0.0, 0.5), (ax[3, 1], 0.5, t[-1])):
         w = _window(t, lo, hi)
-        a.plot(t[w], truth[w, 6], color=C_TRUE, lw=1.8, label="actual")
         a.plot(t[w], ekf[w, 6], "--", color=C_EKF, lw=1.0, label="EKF")
         a.plot(t[w], ukf[w, 6], ":", color=C_UKF, lw=1.2, label="UKF")
+        a.plot(t[w], truth[w, 6], color=C_TRUE, lw=1.4, label="actual (sample average)", zorder=3)
         a.set(ylabel="F_a per wheel [N]", xlabel="time [s]")
     ax[3, 1].legend(fontsize=8)
     fig.suptitle("Experiment C: EKF and UKF vs actual (Figs 18-22); currents/fluxes first 0.1 s, speed/T_L first "
