@@ -23,12 +23,12 @@ class SensorlessPI:
                  slope_target: float = 0.6, ki: float = 0.1, e_knee: float = 5.0, ki_far: float = 0.03,
                  k_neg: float = 2.0, err_lo: float = -10.0, err_hi: float = 30.0, blind_rate: float = 0.05,
                  # fast ramp (start, and whenever far left of the peak)
-                 u_start: float = 0.035, ramp_rate: float = 3.0, ramp_stop: float = 0.08, ramp_stop_nm: float = 40.0,
-                 ramp_back: float = 0.97, ramp_enter: float = 15.0,
+                 u_start: float = 0.025, ramp_rate: float = 3.0, ramp_stop: float = 0.08, ramp_stop_nm: float = 20.0,
+                 ramp_back: float = 0.97, ramp_back_min: float = 0.7, ramp_enter: float = 15.0,
                  # slip detection and recovery
-                 slip_rel: float = 0.15, slip_abs1_nm: float = 60.0, slip_abs2_nm: float = 30.0,
-                 allow_tau_s: float = 0.03, allow_dither: float = 1.5, cut: float = 0.2, restore: float = 0.88,
-                 rec_rise_n: float = 60.0, rec_drop: float = 0.015, rec_drop_n: float = 60.0,
+                 slip_rel: float = 0.1, slip_abs1_nm: float = 60.0, slip_abs2_nm: float = 30.0,
+                 allow_tau_s: float = 0.03, allow_dither: float = 1.5, cut: float = -0.3, restore: float = 0.88,
+                 rec_rise_n: float = 100.0, rec_drop: float = 0.015, rec_drop_n: float = 100.0,
                  rec_drop_t: float = 0.08, rec_drop_nm: float = 30.0, rec_max_s: float = 1.0,
                  restore_timeout: float = 0.6,
                  # drive-limit anti-windup
@@ -47,7 +47,7 @@ class SensorlessPI:
         self.slope_target, self.ki, self.e_knee, self.ki_far = slope_target, ki, e_knee, ki_far
         self.k_neg, self.err_lo, self.err_hi, self.blind_rate = k_neg, err_lo, err_hi, blind_rate
         self.u_start, self.ramp_rate, self.ramp_stop, self.ramp_stop_nm = u_start, ramp_rate, ramp_stop, ramp_stop_nm
-        self.ramp_back, self.ramp_enter = ramp_back, ramp_enter
+        self.ramp_back, self.ramp_back_min, self.ramp_enter = ramp_back, ramp_back_min, ramp_enter
         self.detector = SlipDetector(scales, slip_rel, slip_abs1_nm, slip_abs2_nm, allow_tau_s)
         self.allow_dither = allow_dither
         self.cut, self.restore = cut, restore
@@ -66,11 +66,11 @@ class SensorlessPI:
         zi = np.zeros(n, dtype=np.int64)
         return {"k": zi.copy(), "mode": np.full(n, RAMP, dtype=np.int64), "u_i": np.full(n, self.u_start),
                 "u_prev": z.copy(), "w_prev": z.copy(), "f_prev": z.copy(), "a_prev": z.copy(),
-                "t_load_prev": z.copy(), "n_below": zi.copy(), "buf_w": np.zeros((n, self.n_win)),
-                "buf_f": np.zeros((n, self.n_win)),
+                "t_load_prev": z.copy(), "n_below": zi.copy(), "nf_below": zi.copy(),
+                "buf_w": np.zeros((n, self.n_win)), "buf_f": np.zeros((n, self.n_win)),
                 "clean": zi.copy(), "dither": np.full(n, self.d_start), "slope": z.copy(), "allow": z.copy(),
                 "rec": zi.copy(), "t_slip": z.copy(), "t_best": z.copy(), "f_min": z.copy(), "f_best": z.copy(),
-                "sat": zi.copy()}
+                "sat": zi.copy(), "ramp_k": zi.copy(), "n_soft": zi.copy()}
 
     def _slope(self, st, w, f, k):
         """Adhesion slope d mu / d xi from the last dither period of speed and force differences."""
@@ -118,11 +118,15 @@ class SensorlessPI:
 
         # --- RAMP: fast exponential ramp until the creep acceleration shows the contact softening --------
         ramping = mode == RAMP
+        ramp_k = np.where(ramping, st["ramp_k"] + 1, 0)
         _, ex2 = self.detector.excess(a, st["a_prev"], st["allow"])
-        soft = (ex2 > np.maximum(self.ramp_stop * np.abs(applied), self.ramp_stop_nm)) & (k >= 3)
+        softening = ramping & (ex2 > np.maximum(self.ramp_stop * np.abs(applied), self.ramp_stop_nm))
+        n_soft = np.where(softening & (ramp_k > 3), st["n_soft"] + 1, 0)
+        soft = n_soft >= 2
         stop = ramping & (soft | (u_i >= cap))
         u_i = np.where(ramping & ~stop, u_i * np.exp(self.ramp_rate * s.dt), u_i)
-        u_i = np.where(stop & soft, np.minimum(u_i, self.ramp_back * np.maximum(t_avg, 0.0) / s.t_max), u_i)
+        back = np.clip(self.ramp_back * t_avg / s.t_max, self.ramp_back_min * u_i, u_i)
+        u_i = np.where(stop & soft, back, u_i)
         mode = np.where(stop, NORMAL, mode)
         clean = np.where(ramping, 0, clean)
 
@@ -148,7 +152,9 @@ class SensorlessPI:
         t_best = np.where(inrec & (rec >= 2), np.maximum(t_best, t_avg), t_best)
         f_min = np.where(inrec, np.minimum(f_min, f), f_min)
         f_best = np.where(inrec & ((f_best > 0) | (f > f_min + self.rec_rise_n)), np.maximum(f_best, f), f_best)
-        fell_f = (f_best > 0) & (f < f_best - np.maximum(self.rec_drop * f_best, self.rec_drop_n))
+        f_below = (f_best > 0) & (f < f_best - np.maximum(self.rec_drop * f_best, self.rec_drop_n))
+        nf_below = np.where(inrec & f_below, st["nf_below"] + 1, 0)
+        fell_f = nf_below >= 2
         below = (t_best > 0) & (t_avg < t_best - np.maximum(self.rec_drop_t * t_best, self.rec_drop_nm))
         n_below = np.where(inrec & below, st["n_below"] + 1, 0)
         fell_t = n_below >= 2
@@ -181,5 +187,5 @@ class SensorlessPI:
 
         st.update(k=k + 1, mode=mode, u_i=u_i, u_prev=u, w_prev=w, f_prev=f, a_prev=a, t_load_prev=t_load,
                   clean=clean, dither=dither, slope=slope, allow=allow, rec=rec, t_slip=t_slip, t_best=t_best,
-                  n_below=n_below, f_min=f_min, f_best=f_best, sat=sat)
+                  n_below=n_below, nf_below=nf_below, f_min=f_min, f_best=f_best, sat=sat, ramp_k=ramp_k, n_soft=n_soft)
         return u.astype(np.float32)[:, None], st
