@@ -63,13 +63,7 @@ import numba as nb
 import numpy as np
 
 from railgym.estimation._filter import FilterBase
-from railgym.estimation._linalg import (
-    all_finite_kernel,
-    chol_kernel,
-    repair_covariance_kernel,
-    symmetrise_kernel,
-    vec_finite_kernel,
-)
+from railgym.estimation._recovery import finish_step_kernel
 from railgym.estimation.model import MODEL_WORK_ROWS, N_X, model_step_jacobian_kernel
 
 LOG_2PI = math.log(2.0 * math.pi)
@@ -163,34 +157,7 @@ def ekf_step_work_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, diag, work
                 P[j, i] = v
 
     # Positive-definiteness check and recovery (module doc).
-    recovered = 0
-    if not (ok and vec_finite_kernel(x, n) and all_finite_kernel(P, n) and chol_kernel(P, L, n)):
-        recovered = 1
-        if not (ok and vec_finite_kernel(x, n) and all_finite_kernel(P, n)):
-            if vec_finite_kernel(xp, n) and all_finite_kernel(Pp, n):
-                for i in range(n):
-                    x[i] = xp[i]
-                    for j in range(n):
-                        P[i, j] = Pp[i, j]
-            else:
-                for i in range(n):
-                    x[i] = xs[i] if math.isfinite(xs[i]) else 0.0
-                    for j in range(n):
-                        P[i, j] = Ps[i, j] + Q[i, j]
-                symmetrise_kernel(P, n)
-        if not (all_finite_kernel(P, n) and chol_kernel(P, L, n)):
-            repair_covariance_kernel(P, Q, n, C, V, L, dv)
-    if not (math.isfinite(nis) and math.isfinite(ll)):
-        nis = 0.0
-        ll = 0.0
-    tr = 0.0
-    for i in range(n):
-        tr += P[i, i]
-    diag[0] = nis
-    diag[1] = tr
-    diag[2] = float(recovered)
-    diag[3] = ll
-    return recovered
+    return finish_step_kernel(x, P, xs, Ps, xp, Pp, Q, ok, nis, ll, n, L, C, V, dv, diag, 0)
 
 
 @nb.njit(cache=True)

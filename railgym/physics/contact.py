@@ -169,15 +169,22 @@ def creepage_kernel(wheel_surface_speed, v, v_reg):
 # ----------------------------------------------------------------------------------------------------
 
 
-def _condition(condition) -> PolachCondition:
+def resolve_condition(condition) -> PolachCondition:
+    """A condition given by name (one of :data:`CONDITIONS`), as a PolachCondition, or a dict of its fields."""
     if isinstance(condition, PolachCondition):
         return condition
     if isinstance(condition, str):
         if condition not in CONDITIONS:
-            raise ValueError(f"condition must be one of {tuple(CONDITIONS)} or a PolachCondition, "
-                             f"got {condition!r}")
+            raise ValueError(f"rail condition {condition!r} is unknown; allowed names are {tuple(CONDITIONS)} "
+                             f"(or give explicit Polach parameters)")
         return CONDITIONS[condition]
-    raise ValueError(f"condition must be a name or a PolachCondition, got {type(condition).__name__}")
+    if isinstance(condition, dict):
+        allowed = ("mu_0", "k_a", "k_s", "d", "b")
+        unknown = sorted(set(condition) - set(allowed))
+        if unknown:
+            raise ValueError(f"rail condition: unknown field(s) {unknown}; allowed fields are {allowed}")
+        return PolachCondition(**condition)
+    raise ValueError(f"rail condition must be a name, a PolachCondition or a dict, got {type(condition).__name__}")
 
 
 def creepage(wheel_surface_speed, speed, params: ContactParams | None = None):
@@ -194,7 +201,7 @@ def polach_force(creepage, speed, condition="dry", params: ContactParams | None 
     :data:`CONDITIONS` or a :class:`PolachCondition`.
     """
     params = params or ContactParams.paper()
-    c = _condition(condition)
+    c = resolve_condition(condition)
     xi = np.asarray(creepage, dtype=float)
     if not np.all(np.isfinite(xi)):
         raise ValueError("polach_force: creepage must be finite")
@@ -219,7 +226,7 @@ def peak(condition="dry", speed: float = 15.0, params: ContactParams | None = No
     which with the paper's dry set (D = 0.6) exceeds the peak within xi <= 1 above about 27 m/s.
     """
     params = params or ContactParams.paper()
-    c = _condition(condition)
+    c = resolve_condition(condition)
     check_positive("peak", "max_creepage", max_creepage)
 
     def neg(x):

@@ -16,27 +16,9 @@ import numba as nb
 import numpy as np
 
 from railgym._validation import check_choice, check_finite, check_nonnegative, check_positive
-from railgym.physics.contact import CONDITION_SIZE, CONDITIONS, PolachCondition
+from railgym.physics.contact import CONDITION_SIZE, CONDITIONS, PolachCondition, resolve_condition
 
 AXES = ("time", "position")
-
-
-def resolve_condition(condition) -> PolachCondition:
-    """A condition given by name (one of :data:`CONDITIONS`), as a PolachCondition, or a dict of its fields."""
-    if isinstance(condition, PolachCondition):
-        return condition
-    if isinstance(condition, str):
-        if condition not in CONDITIONS:
-            raise ValueError(f"rail condition {condition!r} is unknown; allowed names are {tuple(CONDITIONS)} "
-                             f"(or give explicit Polach parameters)")
-        return CONDITIONS[condition]
-    if isinstance(condition, dict):
-        allowed = ("mu_0", "k_a", "k_s", "d", "b")
-        unknown = sorted(set(condition) - set(allowed))
-        if unknown:
-            raise ValueError(f"rail condition: unknown field(s) {unknown}; allowed fields are {allowed}")
-        return PolachCondition(**condition)
-    raise ValueError(f"rail condition must be a name, a PolachCondition or a dict, got {type(condition).__name__}")
 
 
 def condition_name(condition: PolachCondition) -> str:

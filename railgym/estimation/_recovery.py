@@ -1,0 +1,60 @@
+"""The end of every filter step, shared by the EKF and the UKF: the positive-definiteness check, the
+recovery rule and the diagnostics.
+
+Recovery rule (see ekf.py's module doc): when the update produced a non-finite state or covariance, the
+measurement is dropped (x <- x-, P <- P-), or, when the prediction was not finite either, the step is
+undone (x <- x_prev, P <- P_prev + Q). A P that is still not positive definite is repaired by
+``repair_covariance_kernel`` (symmetric part, correlation eigenvalues floored).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+
+from railgym.estimation._linalg import (
+    all_finite_kernel,
+    chol_kernel,
+    repair_covariance_kernel,
+    symmetrise_kernel,
+    vec_finite_kernel,
+)
+
+
+@nb.njit(cache=True)
+def finish_step_kernel(x, P, xs, Ps, xp, Pp, Q, ok, nis, ll, n, L, C, V, dv, diag, recovered):
+    """Check (x, P) after the update, apply the recovery rule, write ``diag``; return 1 if recovered.
+
+    ``xs, Ps``: the state and covariance before the step; ``xp, Pp``: the prediction; ``ok``: the update's
+    own success flag; ``nis, ll``: its normalised innovation squared and log-likelihood; ``L, C, V, dv``:
+    work space; ``diag`` (4,): [NIS, trace(P), recovered, log-likelihood]; ``recovered``: 1 if the filter
+    already recovered earlier in this step (e.g. the UKF's redraw).
+    """
+    if not (ok and vec_finite_kernel(x, n) and all_finite_kernel(P, n) and chol_kernel(P, L, n)):
+        recovered = 1
+        if not (ok and vec_finite_kernel(x, n) and all_finite_kernel(P, n)):
+            if vec_finite_kernel(xp, n) and all_finite_kernel(Pp, n):
+                for i in range(n):
+                    x[i] = xp[i]
+                    for j in range(n):
+                        P[i, j] = Pp[i, j]
+            else:
+                for i in range(n):
+                    x[i] = xs[i] if math.isfinite(xs[i]) else 0.0
+                    for j in range(n):
+                        P[i, j] = Ps[i, j] + Q[i, j]
+                symmetrise_kernel(P, n)
+        if not (all_finite_kernel(P, n) and chol_kernel(P, L, n)):
+            repair_covariance_kernel(P, Q, n, C, V, L, dv)
+    if not (math.isfinite(nis) and math.isfinite(ll)):
+        nis = 0.0
+        ll = 0.0
+    tr = 0.0
+    for i in range(n):
+        tr += P[i, i]
+    diag[0] = nis
+    diag[1] = tr
+    diag[2] = float(recovered)
+    diag[3] = ll
+    return recovered
