@@ -113,7 +113,9 @@ class SlipDetector:
 
         J a_1  - allow > max(rel |T|, abs1)   or   J (a_1 + a_2)/2 - allow > max(rel |T|, abs2)
 
-    (``a_1`` this step's acceleration, ``a_2`` the previous one, ``T`` the torque applied over the last step):
+    (``a_1`` this step's acceleration, ``a_2`` the previous one, ``T`` the torque applied over the last step),
+    with both thresholds raised to 4 standard deviations of the measured acceleration noise where that is
+    larger (the EKF speed noise grows with speed: about 30 N m rms for one step at 16 m/s):
     the one-step test catches a sudden drop within one control period, the two-step test catches smaller
     excesses at low torque with a lower noise floor. ``allow`` is the acceleration the controller's own
     torque increases explain: it jumps to each torque increase and decays with ``allow_tau_s`` (the creep
@@ -122,23 +124,44 @@ class SlipDetector:
     """
 
     def __init__(self, scales: Scales, rel: float = 0.15, abs1_nm: float = 60.0, abs2_nm: float = 30.0,
-                 allow_tau_s: float = 0.03):
+                 allow_tau_s: float = 0.03, k_sigma: float = 4.0, noise_tau_s: float = 1.0,
+                 noise_init_nm: float = 20.0, noise_max_nm: float = 50.0):
         self.s = scales
         self.rel = float(rel)
         self.abs1 = float(abs1_nm)
         self.abs2 = float(abs2_nm)
         self.decay = float(np.exp(-scales.dt / allow_tau_s))
+        self.k_sigma = float(k_sigma)
+        self.noise_gain = float(scales.dt / noise_tau_s)
+        self.noise_init = float(noise_init_nm) ** 2
+        self.noise_max = float(noise_max_nm) ** 2
 
     def excess(self, accel: np.ndarray, accel_prev: np.ndarray, allow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One-step and two-step excess torques ``J dw/dt - allow`` [N m]."""
         j = self.s.j_eqv
         return j * accel - allow, j * 0.5 * (accel + accel_prev) - allow
 
-    def slipping(self, accel: np.ndarray, accel_prev: np.ndarray, applied_nm: np.ndarray,
-                 allow: np.ndarray) -> np.ndarray:
+    def slipping(self, accel: np.ndarray, accel_prev: np.ndarray, applied_nm: np.ndarray, allow: np.ndarray,
+                 noise_var: np.ndarray | float | None = None) -> np.ndarray:
+        """Slip flags. ``noise_var`` (the running variance of ``J dw/dt`` on the stable side, see
+        :meth:`next_noise`) raises both thresholds to ``k_sigma`` standard deviations where the speed
+        estimate is noisier than the fixed floors assume (it grows with speed)."""
         ex1, ex2 = self.excess(accel, accel_prev, allow)
         thr = self.rel * np.abs(applied_nm)
-        return (ex1 > np.maximum(thr, self.abs1)) | (ex2 > np.maximum(thr, self.abs2))
+        sig = np.sqrt(self.noise_init if noise_var is None else noise_var)
+        thr1 = np.maximum(np.maximum(thr, self.abs1), self.k_sigma * sig)
+        thr2 = np.maximum(np.maximum(thr, self.abs2), self.k_sigma * sig / np.sqrt(2.0))
+        return (ex1 > thr1) | (ex2 > thr2)
+
+    def next_noise(self, noise_var: np.ndarray, accel: np.ndarray, accel_prev: np.ndarray,
+                   update: np.ndarray) -> np.ndarray:
+        """Running variance of the noise on ``J dw/dt`` (time constant ``noise_tau_s``), updated where
+        ``update``. It is estimated from the step-to-step change of the acceleration (``/ sqrt 2``): the noise
+        is white while a slip develops smoothly, so a slow runaway does not inflate it (and so cannot raise its
+        own detection threshold). Capped at ``noise_max_nm``."""
+        x = 0.5 * (self.s.j_eqv * (accel - accel_prev)) ** 2
+        var = np.where(update, noise_var + self.noise_gain * (x - noise_var), noise_var)
+        return np.minimum(var, self.noise_max)
 
     def next_allow(self, allow: np.ndarray, u_new: np.ndarray, u_prev: np.ndarray,
                    floor_nm: np.ndarray | float = 0.0) -> np.ndarray:

@@ -49,13 +49,14 @@ class PatternReadhesion:
     name = "pattern"
 
     def __init__(self, scales: Scales, *, cut: float = 0.5, hold_s: float = 0.25, fast_rate: float = 0.5,
-                 slow_rate: float = 0.10, memory: float = 0.85, mem_decay: float = 0.7, slip_rel: float = 0.15,
-                 slip_abs1_nm: float = 60.0, slip_abs2_nm: float = 30.0):
+                 slow_rate: float = 0.10, slow_abs_rate: float = 0.02, memory: float = 0.85, mem_decay: float = 0.7,
+                 slip_rel: float = 0.15, slip_abs1_nm: float = 60.0, slip_abs2_nm: float = 30.0):
         self.s = scales
         self.cut = float(cut)  # fraction of the torque removed per slipping step
         self.n_hold = max(1, int(round(hold_s / scales.dt)))
         self.fast = float(fast_rate) * scales.dt  # per step, fraction of T_max
         self.slow = float(np.exp(slow_rate * scales.dt))
+        self.slow_abs = float(slow_abs_rate) * scales.dt
         self.memory = float(memory)
         self.mem_decay = float(mem_decay)
         self.detector = SlipDetector(scales, slip_rel, slip_abs1_nm, slip_abs2_nm)
@@ -68,7 +69,7 @@ class PatternReadhesion:
         z = np.zeros(n)
         return {"u": z.copy(), "a_prev": z.copy(), "allow": z.copy(), "mode": np.zeros(n, dtype=np.int64),
                 "hold": np.zeros(n, dtype=np.int64), "t_mem": np.full(n, np.inf), "t_peak": z.copy(),
-                "t_load_prev": z.copy()}
+                "t_load_prev": z.copy(), "noise": np.full(n, self.detector.noise_init)}
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         s = self.s
@@ -80,14 +81,15 @@ class PatternReadhesion:
         st["a_prev"][reset] = a[reset]
         u_prev = st["u"]
         applied = u_prev * s.t_max
-        slipping = self.detector.slipping(a, st["a_prev"], applied, st["allow"]) & ~reset
+        slipping = self.detector.slipping(a, st["a_prev"], applied, st["allow"], st["noise"]) & ~reset
         t_load = np.maximum(applied - s.j_eqv * a, 0.0)  # load torque from the shaft balance
 
         mode, hold, t_mem, t_peak = st["mode"].copy(), st["hold"].copy(), st["t_mem"].copy(), st["t_peak"].copy()
         cap = np.clip(o[:, DEMAND], 0.0, 1.0) * s.available_fraction(w)
         # Running: fast ramp up to the slip memory, slow ramp above it, at most the demand.
         knee = self.memory * t_mem / s.t_max
-        u = np.where(u_prev < knee, np.minimum(u_prev + self.fast, knee), u_prev * self.slow)
+        u = np.where(u_prev < knee, np.minimum(u_prev + self.fast, knee),
+                     np.maximum(u_prev * self.slow, u_prev + self.slow_abs))
         u = np.where(u_prev <= 0.0, self.fast, u)
         # A slip while running starts the pattern: cut by ``cut``; every further step that still slips
         # cuts again (a cascade, so that a deep adhesion drop is followed within a few steps).
@@ -100,10 +102,12 @@ class PatternReadhesion:
         t_peak = np.where(start, 0.0, np.where(held, np.maximum(t_peak, t_avg), t_peak))
         hold = np.where(start, self.n_hold, np.where(held, hold - 1, 0))
         ends = held & (hold <= 0)
-        t_mem = np.where(ends, np.maximum(t_peak, self.mem_decay * t_mem), t_mem)
+        remembered = np.where(np.isfinite(t_mem), np.maximum(t_peak, self.mem_decay * t_mem), t_peak)
+        t_mem = np.where(ends, remembered, t_mem)
         mode = np.where(hold > 0, HOLD, RUN)
         u = np.clip(np.minimum(u, cap), 0.0, 1.0)
 
-        st.update(u=u, a_prev=a, mode=mode, hold=hold, t_mem=t_mem, t_peak=t_peak, t_load_prev=t_load,
+        noise = self.detector.next_noise(st["noise"], a, st["a_prev"], (mode == RUN) & ~slipping & ~reset)
+        st.update(u=u, a_prev=a, noise=noise, mode=mode, hold=hold, t_mem=t_mem, t_peak=t_peak, t_load_prev=t_load,
                   allow=self.detector.next_allow(st["allow"], u, u_prev))
         return u.astype(np.float32)[:, None], st

@@ -27,7 +27,8 @@ class SensorlessPI:
                  ramp_back: float = 0.97, ramp_back_min: float = 0.7, ramp_enter: float = 15.0,
                  # slip detection and recovery
                  slip_rel: float = 0.1, slip_abs1_nm: float = 60.0, slip_abs2_nm: float = 30.0,
-                 allow_tau_s: float = 0.03, allow_dither: float = 1.5, cut: float = -0.3, restore: float = 0.88,
+                 allow_tau_s: float = 0.03, allow_dither: float = 1.5, drift_rel: float = 0.1, drift_nm: float = 15.0,
+                 cut: float = -0.3, restore: float = 0.88,
                  rec_rise_n: float = 100.0, rec_drop: float = 0.015, rec_drop_n: float = 100.0,
                  rec_drop_t: float = 0.08, rec_drop_nm: float = 30.0, rec_max_s: float = 1.0,
                  restore_timeout: float = 0.6,
@@ -50,6 +51,7 @@ class SensorlessPI:
         self.ramp_back, self.ramp_back_min, self.ramp_enter = ramp_back, ramp_back_min, ramp_enter
         self.detector = SlipDetector(scales, slip_rel, slip_abs1_nm, slip_abs2_nm, allow_tau_s)
         self.allow_dither = allow_dither
+        self.drift_rel, self.drift_nm = drift_rel, drift_nm
         self.cut, self.restore = cut, restore
         self.rec_rise_n, self.rec_drop, self.rec_drop_n = rec_rise_n, rec_drop, rec_drop_n
         self.rec_drop_t, self.rec_drop_nm = rec_drop_t, rec_drop_nm
@@ -70,7 +72,8 @@ class SensorlessPI:
                 "buf_w": np.zeros((n, self.n_win)), "buf_f": np.zeros((n, self.n_win)),
                 "clean": zi.copy(), "dither": np.full(n, self.d_start), "slope": z.copy(), "allow": z.copy(),
                 "rec": zi.copy(), "t_slip": z.copy(), "t_best": z.copy(), "f_min": z.copy(), "f_best": z.copy(),
-                "sat": zi.copy(), "ramp_k": zi.copy(), "n_soft": zi.copy()}
+                "sat": zi.copy(), "noise": np.full(n, self.detector.noise_init), "ramp_k": zi.copy(),
+                "n_soft": zi.copy()}
 
     def _slope(self, st, w, f, k):
         """Adhesion slope d mu / d xi from the last dither period of speed and force differences."""
@@ -114,7 +117,7 @@ class SensorlessPI:
         applied = st["u_prev"] * s.t_max
         t_load = applied - s.j_eqv * a  # load torque from the shaft balance over the last step [N m]
         t_avg = 0.5 * (t_load + st["t_load_prev"])
-        slipping = self.detector.slipping(a, st["a_prev"], applied, st["allow"]) & ~reset
+        slipping = self.detector.slipping(a, st["a_prev"], applied, st["allow"], st["noise"]) & ~reset
 
         # --- RAMP: fast exponential ramp until the creep acceleration shows the contact softening --------
         ramping = mode == RAMP
@@ -138,7 +141,11 @@ class SensorlessPI:
         u_i = np.where(normal, u_i * np.exp(np.where(full, rate, self.blind_rate) * s.dt), u_i)
         far = normal & full & (slope > self.ramp_enter * self.slope_target) & (u_i < cap - dither / s.t_max)
         mode = np.where(far, RAMP, mode)
-        enter = normal & slipping
+        # a slow runaway past the peak: the mean acceleration over the last dither period (the dither
+        # cancels over a whole period; noise ~3 N m) shows a persistent excess torque.
+        drift_nm = s.j_eqv * st["buf_w"].sum(axis=1) / (self.n_win * s.dt)
+        drifting = full & (drift_nm > np.maximum(self.drift_rel * np.abs(applied), self.drift_nm))
+        enter = normal & (slipping | drifting)
 
         # --- RECOVER: cut while the wheel decelerates back over the peak, restore when it is crossed -----
         rec = np.where(enter, 0, st["rec"] + 1)
@@ -182,10 +189,13 @@ class SensorlessPI:
         u_raw = u_i + np.where(normal, d * self.sine[k % self.n_win], 0.0)
         u = np.clip(np.minimum(cap, u_raw), -1.0, 1.0)
         clean = np.where(u_raw > cap, 0, clean)
+        noise = self.detector.next_noise(st["noise"], a, st["a_prev"],
+                                         (st["mode"] == NORMAL) & (mode == NORMAL) & ~slipping & ~reset)
         allow = self.detector.next_allow(st["allow"], u, st["u_prev"],
                                          self.allow_dither * np.where(normal, d, 0.0) * s.t_max)
 
         st.update(k=k + 1, mode=mode, u_i=u_i, u_prev=u, w_prev=w, f_prev=f, a_prev=a, t_load_prev=t_load,
                   clean=clean, dither=dither, slope=slope, allow=allow, rec=rec, t_slip=t_slip, t_best=t_best,
-                  n_below=n_below, nf_below=nf_below, f_min=f_min, f_best=f_best, sat=sat, ramp_k=ramp_k, n_soft=n_soft)
+                  n_below=n_below, nf_below=nf_below, f_min=f_min, f_best=f_best, sat=sat, noise=noise,
+                  ramp_k=ramp_k, n_soft=n_soft)
         return u.astype(np.float32)[:, None], st
