@@ -23,7 +23,7 @@ class SensorlessPI:
                  slope_target: float = 0.6, ki: float = 0.1, e_knee: float = 5.0, ki_far: float = 0.03,
                  k_neg: float = 2.0, err_lo: float = -10.0, err_hi: float = 30.0, blind_rate: float = 0.05,
                  # fast ramp (start, and whenever far left of the peak)
-                 u_start: float = 0.025, ramp_rate: float = 3.0, ramp_stop: float = 0.08, ramp_stop_nm: float = 20.0,
+                 u_start: float = 0.025, ramp_rate: float = 5.0, ramp_stop: float = 0.08, ramp_stop_nm: float = 20.0,
                  ramp_back: float = 0.97, ramp_back_min: float = 0.7, ramp_enter: float = 15.0,
                  # slip detection and recovery
                  slip_rel: float = 0.1, slip_abs1_nm: float = 60.0, slip_abs2_nm: float = 30.0,
