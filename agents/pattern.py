@@ -1,37 +1,43 @@
 """Pattern re-adhesion control: cut the torque on slip detection, hold, re-apply with a ramp.
 
 The classic anti-slip scheme of DC and early AC traction (a fixed torque *pattern* triggered by a slip
-detector), here with the estimator's outputs only (no ground-speed sensor).
+detector), here on the estimator's outputs only (no ground-speed sensor).
 
 Law (per env, every control period)
 -----------------------------------
-* **Slip detection** (:class:`agents._common.SlipDetector`): the excess shaft torque ``J_eqv dw/dt`` of
-  the estimated acceleration, beyond what the controller's own torque increases explain, exceeds
-  ``max(15 % of the applied torque, 60 N m)`` in one step or ``max(15 %, 30 N m)`` on a two-step mean.
-* **Cut**: the command drops to ``cut`` (50 %) of the load torque ``T - J_eqv dw/dt`` measured in the slip
-  step, i.e. to half the adhesion the rail still gives. Repeated detections during the cut deepen it.
-* **Hold** for ``hold_s`` (0.25 s): the wheel decelerates back over the adhesion peak (at half the
-  adhesion torque the deceleration is ``0.5 T_L / J_eqv``, e.g. 340 rad/s^2 on wet rail, 35 rad/s^2 on
-  very-low rail at 100 N m, where the wheel needs the whole hold to come back).
-* **Re-apply**: a fast ramp (``fast_rate`` = 0.5 T_max/s) up to ``memory`` (85 %) of the slip memory,
-  then a slow exponential ramp (``slow_rate`` = 10 %/s) up to the driver's demand;
-  the next slip restarts the pattern. The result is the familiar saw-tooth: the torque creeps up to the
-  adhesion limit, slips, is cut and comes back.
-* At episode start the torque ramps from zero at the fast rate (there is no slip memory yet; the first slip
-  sets it).
+* **Slip detection** (:class:`agents._common.SlipDetector`, shared with the sensorless PI): the excess shaft
+  torque ``J_eqv dw/dt`` of the estimated acceleration, beyond what the controller's own torque increases
+  explain, exceeds ``max(15 % of the applied torque, 60 N m, 4 sigma)`` in one step or
+  ``max(15 %, 30 N m, 2.8 sigma)`` on a two-step mean (sigma: the running rms of the acceleration noise).
+* **Cut**: the command drops by ``cut`` (50 %) at the slip; every further step that still slips cuts again
+  (a cascade: a dry -> very-low drop, 2 kN m -> 0.1 kN m, is followed within four or five steps).
+* **Hold** for ``hold_s`` (0.25 s) while the wheel decelerates back over the adhesion peak. The largest load
+  torque ``T - J_eqv dw/dt`` seen during the hold (the adhesion the wheel passes through on its way back) is
+  the *slip memory*; it decays by ``mem_decay`` (0.7) per event when a later event sees less.
+* **Re-apply**: a fast ramp (``fast_rate`` = 0.5 T_max/s) up to ``memory`` (85 %) of the slip memory, then
+  a slow ramp (``slow_rate`` = 10 %/s of the torque, at least ``slow_abs_rate`` = 2 % T_max/s) up to the
+  driver's demand; the next slip restarts the pattern. The result is the familiar saw-tooth: the torque
+  creeps up to the adhesion limit, slips, is cut and comes back.
+* At episode start the torque ramps from zero at the fast rate (there is no slip memory yet).
 
 The output is limited to the driver's demand as a fraction of the drive's available torque
-``min(T_max, P_max/|w|)`` (the same reading of the demand the benchmark's ``demand_force_n`` uses) and is
-never negative.
+``min(T_max, P_max/|w|)`` (the reading of the demand the benchmark's ``demand_force_n`` uses), never
+negative.
 
 Tuning and what was measured
 ----------------------------
-``cut`` 0.5 and ``hold_s`` 0.25 s: with a deeper cut or a longer hold the wheel comes back sooner but
-sits longer far below the peak; 0.25 s covers the slowest recovery the named scenarios produce (a
-dry -> very-low drop at 13 m/s, where the wheel decelerates at about 0.1 creepage per second). ``memory``
-0.85 re-applies quickly to just below the last slip level; the slow ramp at 10 %/s then needs about 1.5 s
-to climb the remaining 15 %, which sets the saw-tooth period on a steady rail. Thresholds: see the
-slip detector (noise floor ~19 N m rms for one step on ``traction``).
+``cut`` 0.5 per step and ``hold_s`` 0.25 s: the slowest recovery in the named scenarios (very-low rail,
+100 N m of adhesion torque against J_eqv = 1.47 kg m^2) needs about 0.25 s at zero torque; a 0.4 s hold
+lowered the mean utilisation of paper, the named scenarios and random:100000-100003 from 0.755 to 0.733
+and did not shorten the time past the peak. ``memory`` 0.85 re-applies quickly to just below the last
+slip level. The slow ramp sets the saw-tooth period (about 1.5 s to climb the last 15 %); the absolute
+floor keeps a rising rail (very low -> dry) from taking half a minute to exploit. What the pattern cannot
+see: a *stable* operating point past the peak. On dry rail at 15 m/s the falling branch is so flat
+(96 % of the peak force at twice the peak creepage) and the drive's power limit ``P/omega`` falls with the
+speed, so the wheel settles past the peak with no excess acceleration to detect (paper: 0-10 s).
+
+Measured (traction, EKF, 10 ms, max_creepage=None, seed 0): paper 0.907 utilisation but 42 % of the time
+past the peak; dry_to_very_low 0.801 / 29 %; tuning set random:100000-100039 mean 0.72 / 15 %.
 """
 
 from __future__ import annotations

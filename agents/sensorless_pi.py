@@ -1,4 +1,89 @@
-"""Sensorless re-adhesion PI: adhesion-slope seeking on the estimator's outputs (docstring: see below)."""
+"""Sensorless re-adhesion PI: adhesion-slope seeking on the estimator's outputs only.
+
+The headline baseline. It uses the EKF's motor speed, acceleration and adhesion force (``F_a = n_i T_L /
+(2 r)``) and the driver's demand, never the ground speed: the creepage is not observable, so the
+controller regulates the *slope of the adhesion curve* ``d mu / d xi``, which is positive left of the peak,
+zero at it and negative past it, and which it measures by dithering the torque.
+
+Law (per env, every control period ``dt`` = 10 ms)
+-------------------------------------------------
+1. **Slope from a torque dither.** A sinusoidal dither at 2 Hz (exactly 50 control steps per period) is
+   added to the torque. Each step, a DFT over the last period of the *differences* of the EKF speed and of
+   the force estimate gives their phasors ``W`` and ``F`` at the dither frequency (differencing plus a
+   whole period cancels a constant vehicle acceleration exactly). The EKF's force estimate lags the truth
+   like a first-order filter with ``tau_F`` = 57 ms (measured with a 2 Hz dither on the ``paper`` schedule:
+   -35 deg, gain 0.85; the motor torque follows the command within one 10 ms step, so no torque lag needs
+   correcting), undone by ``F (1 + j Omega tau_F)``. The in-phase ratio ``Re(F W*) / |W|^2`` is
+   ``dF_a / d omega_m``; times ``|omega_m| / F_N`` (``omega_m ~ V n_i / r``) it is ``d mu / d xi``, a
+   condition- and speed-independent scale. Far left of the peak the contact is stiff and the speed response
+   drowns in noise: there the lower bound ``|F| / (|W| + 0.03 rad/s)`` is used once it exceeds 3x the
+   target (a large slope magnitude can only be the stable side: the falling branch of the Polach curve is
+   flat). The dither amplitude adapts (time constant 0.2 s) to a speed response of 0.5 rad/s, within
+   5-180 N m and at most half the torque plus 5 N m.
+2. **Integral action on the slope error** (the "I" of the PI), in the log domain,
+   ``d ln u_I / dt = K_i e`` with ``e = (s - s*) / s*``, ``s*`` = 0.6: ``K_i`` = 0.1 /s for
+   ``-1 <= e <= 5``, an extra 0.03 /s per unit beyond 5 (far left, up to about 1 /s), and
+   ``-0.1 - 2 (|e| - 1)`` /s once the slope is negative (past the peak).
+3. **Fast ramp** at the start (and whenever the slope stays above 15x the target for a whole window):
+   ``u`` grows at 5 /s (log) from 0.025 (90 N m, below the very-low peak at any speed) until, on two
+   consecutive steps, the excess torque ``J_eqv dw/dt`` exceeds ``max(8 % of the torque, 20 N m)``: the
+   creep accelerating under a ramp means the contact is softening near the peak. The torque then backs
+   off to 0.97 x the load torque ``T - J_eqv dw/dt`` (by at most 30 %) and the slope loop takes over.
+4. **Slip detection** (the "P" acting on the creep acceleration): the shared
+   :class:`agents._common.SlipDetector` (excess torque above 10 % of the torque, 60 / 30 N m floors, 4
+   sigma of the measured acceleration noise) catches sudden drops within a step; a slow runaway past the
+   peak is caught on the mean acceleration over the last dither period (the dither cancels; noise about
+   3 N m): excess above ``max(10 % of the torque, 15 N m)``.
+5. **Recovery** after a slip: a braking torque of 0.3 x the load torque measured at the slip (deepened while
+   the wheel still accelerates) until the peak is crossed on the way back - the force estimate has risen by
+   100 N from its trough and then fallen by ``max(1.5 %, 100 N)`` on two consecutive steps, or the two-step
+   load torque has fallen by ``max(8 %, 30 N m)`` from its largest value on two steps, while the wheel
+   decelerates - then the torque is restored to 0.88 x that largest value (0.6 x after a 1 s timeout), and
+   the slope loop resumes once a clean dither period is in its window.
+6. **Anti-windup.** The integrator is clamped to ``demand * min(T_max, P_max/|omega|) - dither`` (so the
+   dither keeps its full swing under the limit and the estimate stays valid when the demand limits), and to
+   what the drive actually delivers, ``T_e = T_L^ + J_eqv dw/dt`` (+5 %), when the command has run more
+   than that for 10 steps (the drive's voltage limit in field weakening delivers far less than
+   ``P_max/omega`` above base speed).
+7. **Output**: ``u = min(cap, u_I + d sin(Omega t))`` (a negative value only while braking in a recovery).
+
+Tuning and reasoning
+--------------------
+* Time scales: near the target the wheel's creep time constant is ``J_eqv / k_T`` = 0.2 s
+  (``k_T = (2 r / n_i) dF/d omega`` ~ 7 N m s/rad at 15 m/s), i.e. a corner at 0.8 Hz; the EKF's force lag
+  is 57 ms (2.8 Hz). A 2 Hz dither sits above the creep corner (the speed response is inertia-dominated and
+  its phase well defined) and below the EKF's corner (a 35 deg correction; a 4 Hz dither needs 55-60 deg,
+  which magnifies any error of the lag model close to the peak, where the force response vanishes). The
+  one-period window lags the slope by ~0.25 s. Near the target the slope falls about 19x faster than
+  ``ln u`` rises (dry curve), so ``K_i`` = 0.1 /s gives a loop crossover near 1.9 rad/s with ~40 deg of
+  phase margin left after the 0.45 s of window and creep lag.
+* ``s*`` = 0.6 sits at 87-98 % of the peak force on the paper's curves from 5 to 25 m/s (dry 93-96 %,
+  very low 87-93 %). On paper, the named scenarios and random:100000-100039, 0.5 raised the mean
+  utilisation from 0.854 to 0.865 but doubled the mean time past the peak on the random set (0.72 % ->
+  1.44 %, worst episode 2.6 % -> 6.2 %).
+* Measured estimator quality (open loop, 10 N m dither, dry rail at 15 m/s): the slope reads 15-30 % high
+  near the target with a standard deviation of 0.1-0.16 (in ``d mu / d xi``, against a target of 0.6).
+* Observation scales behind the thresholds: one step of EKF speed noise (0.08 rad/s at 15 m/s) is
+  ``J_eqv dw/dt`` ~ 19 N m rms (~30 N m at 16-18 m/s, hence the noise-following threshold); the force
+  estimate's noise is ~26 N per sample. The 100 N force steps of the recovery are ~4 sigma.
+* Braking in the recovery (``cut`` = -0.3): at very low adhesion (100 N m) zero torque decelerates the
+  wheel at only 0.2 creepage/s; braking with 30 % of the adhesion torque is 30 % faster and cannot itself
+  slip the wheel (it stays below the adhesion). Against the non-braking variant (``cut`` = +0.2, a
+  constructor argument) it cut the mean time past the peak from 1.8 % to 1.2 % on the four named scenarios
+  and from 1.0 % to 0.7 % on random:100000-100039, for 0.5 % of utilisation on the latter.
+* What was measured while tuning (seed 0; paper, dry_to_very_low, leaves, oil and random:100000-100079;
+  the held-out random:0-99 were not used): the start ramp at 5 /s instead of 3 /s raised the mean
+  utilisation by 0.8 % on random:100000-100039 and 2 % on the named scenarios (paper 0.907 -> 0.923);
+  following the measured acceleration noise removed false slips at 16-18 m/s; the mean-acceleration
+  runaway test removed the worst case (a 5 s drift past the peak at 3 m/s on very-low rail, where
+  creepage is a poor coordinate and the slope past the peak is only -0.02); the drive-limit clamp stopped
+  an integrator windup above base speed.
+
+Measured (traction, EKF, 10 ms, max_creepage=None): paper 0.923 utilisation, 0.17 % of the time past the
+peak (seeds 0-5: 0.911-0.927 and 0.14-0.17 %); dry_to_very_low 0.869 / 2.3 % (the recovery from the
+drop: at very-low adhesion the wheel needs ~0.3 s to come back even while braking); tuning set
+random:100000-100079 mean 0.85 / 0.85 %.
+"""
 
 from __future__ import annotations
 
