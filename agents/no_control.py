@@ -4,16 +4,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from railgym.envs.core import BASE_OBS
-
-DEMAND = BASE_OBS.index("demand")
+from agents._common import DEMAND, OMEGA, Scales, as_batch
 
 
 class NoControl:
-    """``action = demand`` (the torque command is the driver's notch as a fraction of the torque limit)."""
+    """``action = demand x min(T_max, P_max / |omega_m|) / T_max``: the driver's notch, which is a fraction of
+    the drive's available torque at the present (estimated) speed, as a torque command."""
 
     name = "no_control"
 
+    def __init__(self, scales: Scales | None = None):
+        self.s = scales
+
+    @classmethod
+    def from_env(cls, env) -> NoControl:
+        return cls(Scales.from_env(env))
+
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
-        obs = np.atleast_2d(np.asarray(obs, dtype=float))
-        return obs[:, DEMAND:DEMAND + 1].astype(np.float32), state
+        o = np.atleast_2d(np.asarray(obs, dtype=float))
+        demand = o[:, DEMAND]
+        if self.s is not None:
+            o = as_batch(o, self.s.obs_dim)
+            demand = demand * self.s.available_fraction(o[:, OMEGA] * self.s.w_scale)
+        return demand.reshape(-1, 1).astype(np.float32), state

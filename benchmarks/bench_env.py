@@ -87,6 +87,7 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"| {r['what']} | {r['steps_per_s']:,.0f} | {r['sim_s_per_wall_s']:.1f} |")
     meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+            "load_average_1min": os.getloadavg()[0], "command": "python benchmarks/bench_env.py",
             "numba_threads": int(__import__("numba").config.NUMBA_NUM_THREADS), "control_period_s": dt}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

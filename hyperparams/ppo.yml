@@ -7,6 +7,12 @@ railgym/ReAdhesion-v0:
     preset: traction
     scenario: random
     history: 4
+    # Near the peak the traction term is flat: weigh excursions past it heavily, so that utilisation is
+    # not bought with time on the unstable side (at the default weights a 150k-step policy gained 1.3
+    # points of utilisation over its base but spent 1.9 % of the time past the peak against 0.3 %).
+    reward:
+      past_peak: 2.0
+      creep: 2.0
   n_envs: 8
   n_timesteps: !!float 1e6
   policy: MlpPolicy

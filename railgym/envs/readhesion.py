@@ -66,7 +66,7 @@ class ReAdhesionEnv(gym.Env):
     | 1 | motor acceleration d omega_m / dt over the last step [rad/s^2] | T_max / J_eqv | estimated (EKF) |
     | 2 | load torque T_L [N m] | drive torque limit T_max | estimated (EKF) |
     | 3 | adhesion coefficient F_a / F_N [-], F_a = n_i T_L / (2 r) | nominal wheel load | estimated (EKF) |
-    | 4 | driver's traction demand [-] | fraction of T_max | known (driver) |
+    | 4 | driver's traction demand [-] | fraction of the available torque min(T_max, P_max/omega) | known (driver) |
     | 5 | previous action [-] | - | known |
     | 6 | ground speed V [m/s] (only with ``ground_speed_sensor``) | 30 m/s | measured (noisy) |
 
