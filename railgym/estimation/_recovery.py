@@ -1,5 +1,5 @@
-"""The end of every filter step, shared by the EKF and the UKF: the positive-definiteness check, the
-recovery rule and the diagnostics.
+"""What the EKF and the UKF share after their own predict/update: the positive-definiteness check, the
+recovery rule and the diagnostics of every step, and the per-step record of the run loops.
 
 Recovery rule (see ekf.py's module doc): when the update produced a non-finite state or covariance, the
 measurement is dropped (x <- x-, P <- P-), or, when the prediction was not finite either, the step is
@@ -58,3 +58,17 @@ def finish_step_kernel(x, P, xs, Ps, xp, Pp, Q, ok, nis, ll, n, L, C, V, dv, dia
     diag[2] = float(recovered)
     diag[3] = ll
     return recovered
+
+
+@nb.njit(cache=True)
+def record_step_kernel(k, x, P, diag, x_hat_seq, p_diag_seq, diag_seq, write_p, write_d):
+    """Row ``k`` of a run: the estimate, and (when their arrays have rows) P's diagonal and the diagnostics."""
+    n = x.shape[0]
+    for i in range(n):
+        x_hat_seq[k, i] = x[i]
+    if write_p:
+        for i in range(n):
+            p_diag_seq[k, i] = P[i, i]
+    if write_d:
+        for i in range(diag.shape[0]):
+            diag_seq[k, i] = diag[i]

@@ -64,7 +64,7 @@ from railgym.estimation._linalg import (
     symmetrise_kernel,
     vec_finite_kernel,
 )
-from railgym.estimation._recovery import finish_step_kernel
+from railgym.estimation._recovery import finish_step_kernel, record_step_kernel
 from railgym.estimation.model import MODEL_WORK_ROWS, N_X, model_step_kernel
 
 LOG_2PI = math.log(2.0 * math.pi)
@@ -271,14 +271,7 @@ def ukf_run_kernel(x, P, u_seq, z_seq, m, Q, R, ts, disc, alpha, beta, kappa, re
     for k in range(n):
         rec += ukf_step_work_kernel(x, P, u_seq[k, 0], u_seq[k, 1], z_seq[k, 0], z_seq[k, 1], m, Q, R, ts, disc,
                                     alpha, beta, kappa, redraw, diag, work)
-        for i in range(N_X):
-            x_hat_seq[k, i] = x[i]
-        if write_p:
-            for i in range(N_X):
-                p_diag_seq[k, i] = P[i, i]
-        if write_d:
-            for i in range(4):
-                diag_seq[k, i] = diag[i]
+        record_step_kernel(k, x, P, diag, x_hat_seq, p_diag_seq, diag_seq, write_p, write_d)
     return rec
 
 
