@@ -131,7 +131,6 @@ class EnvCore:
         self.demand_f: list[np.ndarray] = [np.ones(1)] * n
         self.scenarios: list[Scenario | None] = [None] * n
         self.clip_count = np.zeros(n, dtype=np.int64)
-        self.steps = np.zeros(n, dtype=np.int64)
         self.obs_dim_base = len(BASE_OBS) + (1 if config.ground_speed_sensor else 0)
         self.hist = np.zeros((n, config.history, self.obs_dim_base))
         self.durations = np.full(n, np.inf)
@@ -180,7 +179,6 @@ class EnvCore:
         self.scenarios[i] = scen
         self.durations[i] = scen.duration
         self.clip_count[i] = 0
-        self.steps[i] = 0
         # Fill the outputs and history as if a zero-length step had been taken.
         self.out[i] = 0.0
         self.out[i, pl.Q_W_HAT] = self.xh[i, 4]
@@ -242,7 +240,6 @@ class EnvCore:
                self.d, self.m_est, self.q_est, self.r_est, self.est_kind, self.disc, self.ukf_par, self.flux_source,
                self.r_starts, self.r_table, self.r_trans, self.r_axis, noise, self.noise_std, self.offsets, 0.0,
                self.out)
-        self.steps += 1
         o = self.out
         f_demand = demand * self.available_torque(o[:, pl.Q_W]) * self.n_i / (2.0 * self.r)
         if self.cfg.max_creepage is not None:

@@ -142,6 +142,8 @@ class ReAdhesionEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         dim = self.core.obs_dim_base * self.config.history
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (dim,), np.float32)
+        #: Names of the observation entries (newest frame first with history > 1).
+        self.obs_names = self.config.obs_names
         self._sensor_rng: np.random.Generator | None = None
         self._trace: list[dict] = []
         self._fig = None

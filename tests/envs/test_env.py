@@ -247,3 +247,9 @@ def test_parallel_vector_env_gives_identical_numbers():
         ob, rb, *_ = b.step(act)
         np.testing.assert_array_equal(oa, ob)
         np.testing.assert_array_equal(ra, rb)
+
+
+def test_obs_names_label_every_entry():
+    env = ReAdhesionEnv(history=3, ground_speed_sensor=True)
+    assert len(env.obs_names) == env.observation_space.shape[0] == 21
+    assert env.obs_names[0] == "omega_m_est[t-0]" and env.obs_names[6] == "ground_speed[t-0]"
