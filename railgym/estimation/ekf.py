@@ -57,16 +57,13 @@ Kernels (numba, ``cache=True``, callable from other njit code; ``x`` (6,), ``P``
 
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 
 from railgym.estimation._filter import FilterBase
-from railgym.estimation._recovery import finish_step_kernel, record_step_kernel
+from railgym.estimation._update import finish_step_kernel, gain_update_kernel, record_step_kernel
 from railgym.estimation.model import MODEL_WORK_ROWS, N_X, model_step_jacobian_kernel
 
-LOG_2PI = math.log(2.0 * math.pi)
 _BATCH_CHUNKS = 16  # work arrays per batched call (threads take chunks; a constant keeps it cacheable)
 
 # Rows of the EKF work array (each row has 6 entries).
@@ -127,23 +124,9 @@ def ekf_step_work_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, diag, work
     s01 = Pp[0, 1] + R[0, 1]
     s10 = Pp[1, 0] + R[1, 0]
     s11 = Pp[1, 1] + R[1, 1]
-    det = s00 * s11 - s01 * s10
-    y0 = z_a - xp[0]
-    y1 = z_b - xp[1]
-    ok = det > 0.0 and math.isfinite(det)
-    nis = 0.0
-    ll = 0.0
+    ok, nis, ll = gain_update_kernel(xp, Pp[:, 0], Pp[:, 1], s00, s01, s10, s11, z_a - xp[0], z_b - xp[1], x,
+                                     k0, k1, n)
     if ok:
-        i00 = s11 / det
-        i01 = -s01 / det
-        i10 = -s10 / det
-        i11 = s00 / det
-        for i in range(n):
-            k0[i] = Pp[i, 0] * i00 + Pp[i, 1] * i10
-            k1[i] = Pp[i, 0] * i01 + Pp[i, 1] * i11
-            x[i] = xp[i] + k0[i] * y0 + k1[i] * y1
-        nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i10 * y0 + i11 * y1)
-        ll = -0.5 * (nis + math.log(det)) - LOG_2PI
         for i in range(n):
             for j in range(n):
                 M[i, j] = Pp[i, j] - k0[i] * Pp[0, j] - k1[i] * Pp[1, j]

@@ -64,10 +64,9 @@ from railgym.estimation._linalg import (
     symmetrise_kernel,
     vec_finite_kernel,
 )
-from railgym.estimation._recovery import finish_step_kernel, record_step_kernel
+from railgym.estimation._update import finish_step_kernel, gain_update_kernel, record_step_kernel
 from railgym.estimation.model import MODEL_WORK_ROWS, N_X, model_step_kernel
 
-LOG_2PI = math.log(2.0 * math.pi)
 N_SIGMA = 2 * N_X + 1
 _BATCH_CHUNKS = 16  # work arrays per batched call (threads take chunks; a constant keeps it cacheable)
 
@@ -196,23 +195,8 @@ def ukf_step_work_kernel(x, P, u_a, u_b, z_a, z_b, m, Q, R, ts, disc, alpha, bet
     s00 += R[0, 0]
     s01 += R[0, 1]
     s11 += R[1, 1]
-    det = s00 * s11 - s01 * s10
-    y0 = z_a - zh0
-    y1 = z_b - zh1
-    ok = det > 0.0 and math.isfinite(det)
-    nis = 0.0
-    ll = 0.0
+    ok, nis, ll = gain_update_kernel(xp, pxz0, pxz1, s00, s01, s10, s11, z_a - zh0, z_b - zh1, x, k0, k1, n)
     if ok:
-        i00 = s11 / det
-        i01 = -s01 / det
-        i10 = -s10 / det
-        i11 = s00 / det
-        for i in range(n):
-            k0[i] = pxz0[i] * i00 + pxz1[i] * i10
-            k1[i] = pxz0[i] * i01 + pxz1[i] * i11
-            x[i] = xp[i] + k0[i] * y0 + k1[i] * y1
-        nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i10 * y0 + i11 * y1)
-        ll = -0.5 * (nis + math.log(det)) - LOG_2PI
         for i in range(n):
             for j in range(n):
                 ksk = k0[i] * (s00 * k0[j] + s01 * k1[j]) + k1[i] * (s10 * k0[j] + s11 * k1[j])

@@ -1,5 +1,6 @@
-"""What the EKF and the UKF share after their own predict/update: the positive-definiteness check, the
-recovery rule and the diagnostics of every step, and the per-step record of the run loops.
+"""What the EKF and the UKF share in their measurement update: the Kalman gain with the 2x2 innovation
+covariance, the positive-definiteness check, the recovery rule and the diagnostics of every step, and the
+per-step record of the run loops.
 
 Recovery rule (see ekf.py's module doc): when the update produced a non-finite state or covariance, the
 measurement is dropped (x <- x-, P <- P-), or, when the prediction was not finite either, the step is
@@ -13,13 +14,38 @@ import math
 
 import numba as nb
 
-from railgym.estimation._linalg import (
+LOG_2PI = math.log(2.0 * math.pi)
+
+from railgym.estimation._linalg import (  # noqa: E402
     all_finite_kernel,
     chol_kernel,
     repair_covariance_kernel,
     symmetrise_kernel,
     vec_finite_kernel,
 )
+
+
+@nb.njit(cache=True, inline="always")
+def gain_update_kernel(xp, c0, c1, s00, s01, s10, s11, y0, y1, x, k0, k1, n):
+    """Gain ``K = [c0 c1] S^-1`` for the innovation covariance ``S = [[s00, s01], [s10, s11]]`` and the
+    update ``x = xp + K y`` (eqs 30/32 for the EKF with c = P- H^T, 47/49 for the UKF with c = Pxz).
+
+    Returns (ok, nis, log-likelihood); when S is not positive definite nothing is written and ok is False.
+    """
+    det = s00 * s11 - s01 * s10
+    if not (det > 0.0 and math.isfinite(det)):
+        return False, 0.0, 0.0
+    i00 = s11 / det
+    i01 = -s01 / det
+    i10 = -s10 / det
+    i11 = s00 / det
+    for i in range(n):
+        k0[i] = c0[i] * i00 + c1[i] * i10
+        k1[i] = c0[i] * i01 + c1[i] * i11
+        x[i] = xp[i] + k0[i] * y0 + k1[i] * y1
+    nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i10 * y0 + i11 * y1)
+    ll = -0.5 * (nis + math.log(det)) - LOG_2PI
+    return True, nis, ll
 
 
 @nb.njit(cache=True)
