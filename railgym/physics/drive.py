@@ -6,12 +6,21 @@ At each drive sample (period ``T_s``) the drive
    estimator: the kernel only sees numbers) and the measured stator currents;
 2. limits the torque command to ``min(T_max, P_max / |omega_m|)`` and sets the flux reference
    ``psi* = (1 - r_fw) psi_n min(1, omega_base / |omega_m|)``: the 1/omega law above base speed, lowered
-   further by voltage-feedback field weakening, an integrator ``r_fw`` (rate ``fw_bandwidth``) that
-   grows while the last sample's modulation ``|u| / u_max`` exceeds 0.95 and decays below it. Without
-   it the drive, holding the flux on the 1/omega law, runs out of voltage for the torque current above
-   base speed (28 % torque shortfall at 1.2x base speed on ``paper``);
+   further by field weakening, an integrator ``r_fw`` (rate ``fw_bandwidth``). While the voltage limits
+   the torque current below the command (step 3) it seeks the flux that allows the most torque: each
+   sample it compares the steady-state voltage-limited torque at 2 % less flux and steps towards the larger
+   (``FW_SEEK_RATE`` x ``fw_bandwidth``), so an excessive command settles on the drive's steady-state
+   capability (railgym.physics.capability; within 1 % on both presets from base speed to 2.6x it).
+   Otherwise it follows the last sample's modulation ``|u| / u_max``: it grows above 0.95 and decays
+   below. Without it the drive, holding the flux on the 1/omega law, runs out of voltage for the torque
+   current above base speed (28 % torque shortfall at 1.2x base speed on ``paper``);
 3. computes ``i_d* = psi* / L_m + PI_psi(psi* - |psi|)`` and ``i_q* = T* / (3/2 n_p L_m/L_r |psi|)``,
-   limited so that ``|i*| <= I_max`` with the d axis given priority. The flux PI (gains
+   limited so that ``|i*| <= I_max`` with the d axis given priority, and so that the steady state at the
+   flux reference needs at most 0.95 ``u_max`` (``IQ_MODULATION``; the largest such ``|i_q|`` by bisection
+   on ``u_d = R_s i_d - omega_e sigma L_s i_q``, ``u_q = R_s i_q + omega_e L_s i_d``). Without that limit an
+   unreachable ``i_q*`` kept the q loop saturated, the modulation above 0.95 and the field weakening
+   lowering the flux to its floor: traction delivered 47 % of its capability at 1.8x base speed. The flux
+   PI (gains
    ``K_p = omega_psi L_r / (R_r L_m)``, ``K_i = omega_psi / L_m``: it cancels the rotor time constant of
    ``psi = L_m i_d / (1 + s L_r/R_r)``, closing with bandwidth ``flux_bandwidth``) removes the flux
    deficit that the held voltage leaves: the loops regulate the sampled currents while the frame turns
@@ -48,8 +57,10 @@ from railgym.physics.motor import (
     M_KT,
     M_LM,
     M_LR,
+    M_LS,
     M_NP,
     M_RR,
+    M_RS,
     MOTOR_BLOCK_SIZE,
     MotorParams,
 )
@@ -62,6 +73,8 @@ DRIVE_VECTOR_SIZE = 29
 DS_ID, DS_IQ, DS_TREF, DS_UMOD, DS_IDREF, DS_IQREF, DS_FLUX, DS_FW = 0, 1, 2, 3, 4, 5, 6, 7
 DRIVE_STATE_SIZE = 8
 FW_MODULATION = 0.95  # voltage-feedback field weakening keeps |u| / u_max at or below this
+FW_SEEK_RATE = 0.1  # flux-seeking step per sample, as a fraction of fw_bandwidth * T_s
+IQ_MODULATION = 0.95  # the torque current is limited to what a steady state within this modulation allows
 FW_MAX_REDUCTION = 0.9  # it may lower the flux reference to 10 % of the 1/omega law at most
 
 
@@ -151,6 +164,36 @@ def new_drive_state() -> np.ndarray:
     return np.zeros(DRIVE_STATE_SIZE)
 
 
+@nb.njit(cache=True, inline="always")
+def _steady_voltage(i_d, i_q, omega_m, d):
+    """Steady-state stator voltage magnitude in the rotor-flux frame at currents (i_d, i_q), i_d > 0."""
+    w_e = d[M_NP] * omega_m + d[M_RR] * i_q / (d[M_LR] * i_d)
+    return math.hypot(d[M_RS] * i_d - w_e * d[D_SLS] * i_q, d[M_RS] * i_q + w_e * d[M_LS] * i_d)
+
+
+@nb.njit(cache=True)
+def _voltage_iq_limit(i_d, omega_m, sign, d):
+    """Largest |i_q| (torque current of sign ``sign``) whose steady state needs at most ``IQ_MODULATION``
+    of the voltage at flux current ``i_d``; the current limit where the voltage does not bind."""
+    i_max = d[D_IMAX]
+    hi = math.sqrt(max(i_max * i_max - i_d * i_d, 0.0))
+    if i_d <= 1e-9:
+        return hi
+    u_lim = IQ_MODULATION * d[D_UMAX]
+    if _steady_voltage(i_d, sign * hi, omega_m, d) <= u_lim:
+        return hi
+    lo = 0.0
+    if _steady_voltage(i_d, 0.0, omega_m, d) > u_lim:
+        return 0.0
+    for _ in range(30):  # |u| rises monotonically with |i_q| on the motoring side; 2^-30 of I_max
+        mid = 0.5 * (lo + hi)
+        if _steady_voltage(i_d, sign * mid, omega_m, d) <= u_lim:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
 @nb.njit(cache=True)
 def drive_kernel(i_a, i_b, psi_a, psi_b, omega_m, t_cmd, d, state, u_out):
     """One drive sample: write the held (alpha, beta) voltage into ``u_out``; update ``state``.
@@ -172,10 +215,7 @@ def drive_kernel(i_a, i_b, psi_a, psi_b, omega_m, t_cmd, d, state, u_out):
     psi_ref = psi_n
     if w_abs > d[D_WBASE]:
         psi_ref = psi_n * d[D_WBASE] / w_abs
-    # Voltage-feedback field weakening on the previous sample's modulation.
-    r_fw = state[DS_FW] + d[D_KFW] * d[D_TS] * (state[DS_UMOD] - FW_MODULATION)
-    r_fw = min(max(r_fw, 0.0), FW_MAX_REDUCTION)
-    state[DS_FW] = r_fw
+    r_fw = state[DS_FW]
     psi_ref *= 1.0 - r_fw
     t_lim = d[D_TMAX]
     if w_abs * t_lim > d[D_PMAX]:
@@ -192,6 +232,23 @@ def drive_kernel(i_a, i_b, psi_a, psi_b, omega_m, t_cmd, d, state, u_out):
         state[DS_FLUX] += d[D_KIF] * d[D_TS] * e_psi
     iq_ref = t_ref / (d[M_KT] * psi_f)
     iq_max = math.sqrt(max(i_max * i_max - id_ref * id_ref, 0.0))
+    # The voltage a steady state at the flux reference would need (not the transient i_d* of the flux loop).
+    sign = math.copysign(1.0, iq_ref)
+    iq_volt = _voltage_iq_limit(psi_ref / lm, omega_m, sign, d)
+    # Field weakening, for the next sample. While the voltage limits the torque current below the command,
+    # the flux reference moves towards the flux that allows the most torque (it compares the steady-state
+    # torque at 2 % less flux); otherwise it follows the modulation (lowered above FW_MODULATION, restored
+    # below it).
+    if abs(iq_ref) > iq_volt and iq_volt < iq_max:
+        lower = 0.98 * psi_ref
+        gain = lower * _voltage_iq_limit(lower / lm, omega_m, sign, d) - psi_ref * iq_volt
+        step = d[D_KFW] * d[D_TS] * FW_SEEK_RATE
+        r_fw += step if gain > 0.0 else -step
+        r_fw += d[D_KFW] * d[D_TS] * max(state[DS_UMOD] - FW_MODULATION, 0.0)
+    else:
+        r_fw += d[D_KFW] * d[D_TS] * (state[DS_UMOD] - FW_MODULATION)
+    state[DS_FW] = min(max(r_fw, 0.0), FW_MAX_REDUCTION)
+    iq_max = min(iq_max, iq_volt)
     if iq_ref > iq_max:
         iq_ref = iq_max
     elif iq_ref < -iq_max:

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from railgym.physics.capability import torque_capability
 from railgym.physics.drive import DS_FW, DS_UMOD, FW_MAX_REDUCTION, FW_MODULATION, drive_kernel, new_drive_state
 from railgym.physics.rail import RailSchedule
 from railgym.physics.simulation import Simulator
@@ -75,26 +76,34 @@ def test_current_voltage_and_torque_limits_under_excessive_command(name, speed_r
     assert np.all(tr["t_ref"] > 0.0)
     # non-vacuous: one of the limits is active
     active = (i_mag.max() > 0.9 * d.current_limit or u_mag.max() > 0.999 * d.max_voltage
-              or tr["t_ref"].max() > 0.999 * limit.min())
+              or tr["t_ref"].max() > 0.999 * limit.min()
+              or tr["t_ref"][-1] > 0.95 * float(torque_capability(d, omega0)))  # the voltage-limited torque
     assert active
 
 
 def test_torque_limit_reached_below_the_power_corner_and_power_limit_above():
-    """traction at 0.3 x base speed: T_max (3.6 kN m) is delivered; paper at 1.2 x base speed (above its
-    P_max / T_max corner): t_ref = P_max / omega and the torque follows it. Negative commands mirror."""
+    """traction at 0.3 x base speed: T_max (3.6 kN m) is delivered, negative commands mirror; at 0.8 x base
+    speed (above its P_max / T_max corner): t_ref = P_max / omega and the torque follows it; paper at 1.2 x
+    base speed: the voltage limits t_ref below P_max / omega and the torque follows it."""
     pre = traction()
     for sign in (1.0, -1.0):
         _, tr, _ = _run(pre, 0.3, np.full(_samples(pre, 0.1), sign * 1e5))
         assert tr["t_ref"][-1] == pytest.approx(sign * pre.drive.torque_limit, rel=1e-12)
         assert tr["t_e"][-1] == pytest.approx(sign * pre.drive.torque_limit, rel=5e-3)
+    d = pre.drive
+    _, tr, omega0 = _run(pre, 0.8, np.full(_samples(pre, 0.3), 1e5))
+    omega_start = np.r_[omega0, tr["omega_m"][:-1]]
+    # traction below base speed and above its P_max / T_max corner (236 rad/s): the power limit binds
+    assert d.power_limit / omega0 < d.torque_limit
+    np.testing.assert_allclose(tr["t_ref"][:20], d.power_limit / omega_start[:20], rtol=1e-12)
+    np.testing.assert_allclose(tr["t_e"][-10:], tr["t_ref"][-10:], rtol=0.01)
     pre = paper()
     d = pre.drive
+    # paper at 1.2 x base speed (its corner is at base speed): the voltage binds first; t_ref stays below
+    # P_max / omega and the torque follows it
     _, tr, omega0 = _run(pre, 1.2, np.full(_samples(pre, 0.3), 1e4))
     omega_start = np.r_[omega0, tr["omega_m"][:-1]]
-    # t_ref = P_max / omega until the voltage loop weakens the flux, below it (current limit) after that
-    np.testing.assert_allclose(tr["t_ref"][:20], d.power_limit / omega_start[:20], rtol=1e-12)
     assert np.all(tr["t_ref"] <= d.power_limit / omega_start * (1 + 1e-12))
-    assert d.power_limit / omega0 < d.torque_limit
     np.testing.assert_allclose(tr["t_e"][-10:], tr["t_ref"][-10:], rtol=0.01)
     np.testing.assert_allclose(d.torque_available(np.array([0.0, 50.0, 200.0])),
                                [d.torque_limit, min(d.torque_limit, d.power_limit / 50.0), d.power_limit / 200.0])
