@@ -22,6 +22,10 @@ Metrics of one episode (:func:`episode_metrics`), from the per-step ``info`` tru
 | terminated | - | the episode ended in runaway slip |
 | duration_s | s | simulated time |
 
+``F_demand`` is the demanded traction the drive can deliver: the driver's demand capped by the drive's
+steady-state torque capability at the vehicle's speed (``railgym.physics.capability``), so that 1 is
+reachable at every speed (above base speed the voltage, not ``P_max / omega``, limits the torque).
+
 An adhesion drop is a fall of the peak force by at least 20 % within 0.5 s; the axle has recovered when
 the creepage is back left of the peak and F_mean >= 0.9 F_target for 0.2 s. An unrecovered drop counts
 the rest of the episode.

@@ -17,6 +17,7 @@ import numpy as np
 from railgym._validation import check_choice, check_integer_ratio, check_positive, check_range, from_mapping
 from railgym.envs import pipeline as pl
 from railgym.envs.reward import RewardWeights, combine, reward_terms
+from railgym.physics.capability import cached_capability_table
 from railgym.physics.contact import CONDITION_SIZE
 from railgym.physics.drive import new_drive_state
 from railgym.physics.plant import X_W
@@ -26,6 +27,7 @@ from railgym.scenarios import Scenario, ScenarioSource
 MAX_SEGMENTS = 16
 V_SCALE = 30.0  # [m/s] speed normalisation (the presets' upper speed)
 OBS_CLIP = 10.0
+CAPABILITY_TOP_SPEED = 60.0  # [m/s] the capability table spans 0..60 m/s (held at its last value beyond)
 
 BASE_OBS = ("omega_m_est", "accel_est", "load_torque_est", "adhesion_coeff_est", "demand", "prev_action")
 
@@ -96,6 +98,8 @@ class EnvCore:
         self.n_i, self.r = dt_par.n_i, dt_par.r
         self.t_max = drive.torque_limit
         self.p_max = drive.power_limit
+        # The drive's steady-state torque capability (voltage and current limits) up to 60 m/s.
+        self.cap_w, self.cap_t = cached_capability_table(drive, CAPABILITY_TOP_SPEED * dt_par.n_i / dt_par.r)
         self.f_n_nominal = pre.plant.contact.f_n
         self.w_scale = self.n_i * V_SCALE / self.r
         self.a_scale = self.t_max / dt_par.j_eqv
@@ -194,7 +198,15 @@ class EnvCore:
         return np.array([np.interp(self.t[i], self.demand_t[i], self.demand_f[i]) for i in range(self.n)])
 
     def available_torque(self, w) -> np.ndarray:
+        """The nameplate envelope ``min(T_max, P_max / |omega_m|)`` [N m] (what the demand is a fraction of)."""
         return np.minimum(self.t_max, self.p_max / np.maximum(np.abs(w), 1e-9))
+
+    def deliverable_torque(self, demand, v) -> np.ndarray:
+        """The demanded torque the drive can deliver at vehicle speed ``v`` [N m]: ``demand`` x the nameplate
+        envelope, capped by the steady-state capability (above base speed the voltage binds first), both at
+        the motor speed of a wheel rolling without creep."""
+        w = np.abs(v) * self.n_i / self.r
+        return np.minimum(demand * self.available_torque(w), np.interp(w, self.cap_w, self.cap_t))
 
     def _base_obs(self, idx: np.ndarray, ground=None) -> np.ndarray:
         o = self.out[idx]
@@ -241,7 +253,7 @@ class EnvCore:
                self.r_starts, self.r_table, self.r_trans, self.r_axis, noise, self.noise_std, self.offsets, 0.0,
                self.out)
         o = self.out
-        f_demand = demand * self.available_torque(o[:, pl.Q_W]) * self.n_i / (2.0 * self.r)
+        f_demand = self.deliverable_torque(demand, o[:, pl.Q_V]) * self.n_i / (2.0 * self.r)
         if self.cfg.max_creepage is not None:
             terminated = np.abs(o[:, pl.Q_XI]) > self.cfg.max_creepage
         else:

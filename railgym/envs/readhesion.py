@@ -75,7 +75,10 @@ class ReAdhesionEnv(gym.Env):
 
     ## Rewards
 
-    Per step, with ``F_target = min(F_demand, F_peak)`` the achievable traction per wheel::
+    Per step, with ``F_target = min(F_demand, F_peak)`` the achievable traction per wheel (``F_demand``:
+    the demanded torque at the wheel, capped by the drive's steady-state capability at the vehicle's
+    speed, ``railgym.physics.capability``: above base speed the inverter's voltage allows far less than
+    ``P_max / omega``)::
 
         r = w_traction * clip(1 - |F_mean - F_target| / F_target, -1, 1)
             - w_creep * min(max(xi_max / xi_peak - 1, 0), 5)

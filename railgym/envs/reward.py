@@ -10,7 +10,9 @@ Per control step (vectorised over envs)::
     r_term     = -1 on the step that terminates (runaway slip), else 0
     reward     = w_traction r_traction + w_creep r_creep + w_past r_past + w_rate r_rate + w_termination r_term
 
-``F_demand`` is the driver's torque demand converted to the wheel (``n_i T / (2 r)``), ``F_peak`` the
+``F_demand`` is the driver's torque demand (a fraction of ``min(T_max, P_max / omega)``) capped by the
+drive's steady-state torque capability, both at the motor speed of a wheel rolling at the vehicle's
+speed, converted to the wheel (``n_i T / (2 r)``); ``F_peak`` the
 peak of the current adhesion curve at the current speed, ``F_mean`` the true adhesion force averaged over
 the step, ``F_floor`` = 1 % of the force at the drive's torque limit (so coasting stays well defined).
 The per-step reward lies in ``[-(w_traction + 5 w_creep + w_past + 4 w_rate + w_termination), w_traction]``.

@@ -25,6 +25,8 @@ maximum is then refined by golden-section search on the flux. Pure numpy; the en
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from railgym.physics.drive import FW_MODULATION, TorqueDriveParams
@@ -109,3 +111,12 @@ def capability_table(drive: TorqueDriveParams, omega_top: float, n: int = 241,
         raise ValueError(f"capability_table: n must be >= 2, got {n}")
     w = np.linspace(0.0, float(omega_top), int(n))
     return w, torque_capability(drive, w, modulation)
+
+
+@functools.lru_cache(maxsize=16)
+def cached_capability_table(drive: TorqueDriveParams, omega_top: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`capability_table` memoised on the (frozen, hashable) drive parameters; read-only arrays."""
+    w, t = capability_table(drive, omega_top)
+    w.flags.writeable = False
+    t.flags.writeable = False
+    return w, t

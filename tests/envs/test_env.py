@@ -253,3 +253,29 @@ def test_obs_names_label_every_entry():
     env = ReAdhesionEnv(history=3, ground_speed_sensor=True)
     assert len(env.obs_names) == env.observation_space.shape[0] == 21
     assert env.obs_names[0] == "omega_m_est[t-0]" and env.obs_names[6] == "ground_speed[t-0]"
+
+
+@pytest.mark.parametrize("speed", [8.0, 25.0])
+def test_demand_force_is_capped_by_the_drive_capability(speed):
+    """info's demand_force_n = min(demand x min(T_max, P_max/omega), T_cap(omega)) n_i / (2 r) at the
+    vehicle's rolling speed; at 25 m/s (1.7 x base speed) the capability binds, below 0.8 P_max/omega."""
+    from railgym.physics.capability import torque_capability
+    from railgym.physics.rail import RailSchedule
+    from railgym.scenarios import Scenario
+
+    scen = Scenario(name="fast", schedule=RailSchedule.constant("dry"), initial_speed=speed, duration=1.0,
+                    demand=((0.0, 0.9),))
+    env = ReAdhesionEnv(scenario=scen)
+    env.reset(seed=0)
+    drive, dt = env.core.preset.drive, env.core.preset.plant.drivetrain
+    for _ in range(5):
+        _, _, _, _, info = env.step(np.array([0.1], dtype=np.float32))
+    w = info["vehicle_speed_mps"] * dt.n_i / dt.r
+    nameplate = 0.9 * float(drive.torque_available(w))
+    cap = float(torque_capability(drive, w))
+    expected = min(nameplate, cap) * dt.n_i / (2 * dt.r)
+    assert info["demand_force_n"] == pytest.approx(expected, rel=2e-3)  # tabulated capability
+    if speed > 20.0:
+        assert cap < 0.8 * float(drive.torque_available(w)) and info["demand_force_n"] < nameplate * dt.n_i / (2 * dt.r)
+    else:
+        assert info["demand_force_n"] == pytest.approx(nameplate * dt.n_i / (2 * dt.r), rel=1e-9)
