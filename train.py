@@ -12,7 +12,8 @@ nothing is eval'd); ``--hyperparams key:value`` overrides single entries. Each r
 EvalCallback on random training-distribution scenarios, never the held-out ``random:N < 100000``),
 ``final_model.zip`` + ``vecnormalize.pkl``, ``policy.json`` (algorithm, env options, residual base: what
 evaluate.py needs), and TensorBoard logs in ``tb/``. With the hyperparameter ``residual: {base: NAME,
-scale: S}`` the policy learns a multiplicative correction of a baseline controller (agents/residual.py).
+scale: S, target_range: R, features: B}`` the policy learns a multiplicative correction of a baseline
+controller and, with R > 0, supervises its set-point (agents/residual.py).
 """
 
 from __future__ import annotations
@@ -101,12 +102,13 @@ def make_vec_env(env_kwargs: dict, n_envs: int, seed: int, residual: dict | None
     venv = VecMonitor(env)
     if residual:
         from agents.registry import make_controller
-        from agents.residual import ResidualVecEnv
+        from agents.residual import ResidualSpec, ResidualVecEnv
 
-        unknown = sorted(set(residual) - {"base", "scale"})
-        if unknown:
-            raise SystemExit(f"residual: unknown key(s) {unknown}; allowed: base, scale")
-        venv = ResidualVecEnv(venv, make_controller(residual["base"], env), residual.get("scale", 0.5))
+        try:
+            spec = ResidualSpec.from_dict(residual)
+        except ValueError as e:
+            raise SystemExit(str(e)) from None
+        venv = ResidualVecEnv(venv, make_controller(spec.base, env), spec)
     return venv
 
 

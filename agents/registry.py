@@ -94,10 +94,10 @@ def make_controller(name: str, env, policy: Path | None = None):
             raise ValueError(f"controller 'rl': no policy at {model}; train one with train.py (see README)")
         pol = SB3Policy.load(model, vn if vn.is_file() else None, algo=meta["algo"], name="rl")
         if meta.get("residual"):
-            from agents.residual import ResidualPolicy
+            from agents.residual import ResidualPolicy, ResidualSpec
 
-            base = make_controller(meta["residual"]["base"], env)
-            return ResidualPolicy(base, pol, meta["residual"].get("scale", 0.5), name="rl")
+            spec = ResidualSpec.from_dict(meta["residual"])
+            return ResidualPolicy(make_controller(spec.base, env), pol, spec, name="rl")
         return pol
     cls = getattr(importlib.import_module(spec.module), spec.cls)
     return cls.from_env(env) if hasattr(cls, "from_env") else cls()

@@ -8,15 +8,69 @@ explores by slipping the wheel. A residual policy instead corrects a base contro
 
 so its correction scales with the operating point on every rail, and an untrained policy (a_res = 0) is
 the base controller. The policy observes the env's observation and the base controller's action.
-``ResidualVecEnv`` wraps an SB3 ``VecEnv`` for training (train.py's ``residual`` hyperparameter);
-``ResidualPolicy`` is the same composition behind the predictor protocol for evaluation.
+
+A base controller with integral action on its own set-point (the sensorless PI regulates the adhesion
+slope to ``s*``) integrates any constant torque correction away: in steady state the residual can only
+act on transients. ``target_range`` > 0 gives the policy a second action that *supervises the set-point*:
+
+    s* = s*_0 2^(target_range * a_target),            a_target in [-1, 1],
+
+applied from the base's next step on (the base keeps it in its per-env state, ``state["target"]``, reset
+to ``s*_0`` at each episode start), so the policy can choose how close to the adhesion peak the PI
+operates. ``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its slope
+estimate and mode) to the policy's observation. ``ResidualVecEnv`` wraps an SB3 ``VecEnv`` for training
+(train.py's ``residual`` hyperparameter); ``ResidualPolicy`` is the same composition behind the predictor
+protocol for evaluation.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnvWrapper
+
+RESIDUAL_KEYS = ("base", "scale", "target_range", "features")
+
+
+@dataclass(frozen=True)
+class ResidualSpec:
+    """How the policy's action composes with the base controller (train.py's ``residual`` hyperparameter
+    and policy.json's ``residual`` entry)."""
+
+    base: str
+    scale: float = 0.5
+    target_range: float = 0.0  # log2 range of the set-point supervision (0: torque residual only)
+    features: bool = False  # append the base's internal signals to the policy's observation
+
+    def __post_init__(self) -> None:
+        if not 0.0 < float(self.scale) <= 1.0:
+            raise ValueError(f"residual scale must be in (0, 1], got {self.scale}")
+        if not 0.0 <= float(self.target_range) <= 3.0:
+            raise ValueError(f"residual target_range must be in [0, 3] (log2 of the set-point ratio), got "
+                             f"{self.target_range}")
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ResidualSpec:
+        unknown = sorted(set(d) - set(RESIDUAL_KEYS))
+        if unknown:
+            raise ValueError(f"residual: unknown key(s) {unknown}; allowed: {', '.join(RESIDUAL_KEYS)}")
+        if "base" not in d:
+            raise ValueError("residual: 'base' (a controller name) is required")
+        return cls(base=str(d["base"]), scale=float(d.get("scale", 0.5)),
+                   target_range=float(d.get("target_range", 0.0)), features=bool(d.get("features", False)))
+
+    @property
+    def action_dim(self) -> int:
+        return 2 if self.target_range > 0.0 else 1
+
+    def check_base(self, base) -> None:
+        if self.target_range > 0.0 and not hasattr(base, "slope_target"):
+            raise ValueError(f"residual target_range needs a base with a set-point (slope_target); "
+                             f"{self.base!r} has none")
+        if self.features and not hasattr(base, "features"):
+            raise ValueError(f"residual features needs a base with features(state); {self.base!r} has none")
 
 
 def combine(base_action: np.ndarray, residual: np.ndarray, scale: float) -> np.ndarray:
@@ -25,10 +79,12 @@ def combine(base_action: np.ndarray, residual: np.ndarray, scale: float) -> np.n
     return np.clip(np.asarray(base_action, dtype=np.float64) * (1.0 + scale * res), -1.0, 1.0).astype(np.float32)
 
 
-def augment(obs: np.ndarray, base_action: np.ndarray) -> np.ndarray:
-    """The residual policy's observation: the env's observation and the base action."""
-    return np.concatenate([np.atleast_2d(obs), np.asarray(base_action, dtype=np.float32).reshape(-1, 1)],
-                          axis=1).astype(np.float32)
+def augment(obs: np.ndarray, base_action: np.ndarray, features: np.ndarray | None = None) -> np.ndarray:
+    """The residual policy's observation: the env's observation, the base action (and its features)."""
+    cols = [np.atleast_2d(obs), np.asarray(base_action, dtype=np.float32).reshape(-1, 1)]
+    if features is not None:
+        cols.append(np.asarray(features, dtype=np.float32))
+    return np.concatenate(cols, axis=1).astype(np.float32)
 
 
 def check_scale(scale: float) -> float:
@@ -38,53 +94,90 @@ def check_scale(scale: float) -> float:
     return scale
 
 
-class ResidualVecEnv(VecEnvWrapper):
-    """SB3 ``VecEnv`` wrapper: the agent's action is the residual on ``base``'s action."""
+class _Composition:
+    """The one composition of base and policy, shared by the training wrapper and the evaluation policy."""
 
-    def __init__(self, venv, base, scale: float):
-        self.base = base
-        self.scale = check_scale(scale)
+    def __init__(self, base, spec: ResidualSpec):
+        spec.check_base(base)
+        self.base, self.spec = base, spec
+
+    def observe(self, obs, state, episode_start):
+        """The base's action for ``obs`` and the policy's observation."""
+        base_action, state = self.base.predict(obs, state=state, episode_start=episode_start)
+        feats = self.base.features(state) if self.spec.features else None
+        return base_action, state, augment(obs, base_action, feats)
+
+    def act(self, base_action, res, state):
+        """The applied action; sets the base's next set-point when the policy supervises it."""
+        res = np.asarray(res, dtype=np.float64).reshape(len(base_action), -1)
+        if self.spec.target_range > 0.0:
+            a_t = np.clip(res[:, 1], -1.0, 1.0)
+            state["target"] = self.base.slope_target * np.exp2(self.spec.target_range * a_t)
+        return combine(base_action, res[:, :1], self.spec.scale)
+
+    def extra_dims(self, n_env: int) -> int:
+        if not self.spec.features:
+            return 0
+        return int(self.base.features(self.base.predict(np.zeros((n_env, self.base.s.obs_dim)),
+                                                        episode_start=np.ones(n_env, dtype=bool))[1]).shape[1])
+
+
+class ResidualVecEnv(VecEnvWrapper):
+    """SB3 ``VecEnv`` wrapper: the agent's action is the residual on ``base``'s action (+ its set-point)."""
+
+    def __init__(self, venv, base, spec: ResidualSpec | float):
+        if not isinstance(spec, ResidualSpec):
+            spec = ResidualSpec(base=getattr(base, "name", "base"), scale=check_scale(spec))
+        self.comp = _Composition(base, spec)
+        self.base, self.scale = base, spec.scale
         obs_space = venv.observation_space
-        low = np.concatenate([obs_space.low, [-1.0]]).astype(np.float32)
-        high = np.concatenate([obs_space.high, [1.0]]).astype(np.float32)
+        extra = self.comp.extra_dims(1)
+        low = np.concatenate([obs_space.low, [-1.0], np.full(extra, -np.inf)]).astype(np.float32)
+        high = np.concatenate([obs_space.high, [1.0], np.full(extra, np.inf)]).astype(np.float32)
         super().__init__(venv, observation_space=spaces.Box(low, high, dtype=np.float32),
-                         action_space=spaces.Box(-1.0, 1.0, (1,), np.float32))
+                         action_space=spaces.Box(-1.0, 1.0, (spec.action_dim,), np.float32))
         self._state = None
         self._base_action = np.zeros((venv.num_envs, 1), dtype=np.float32)
+        self._last_aug = None
 
     def reset(self):
         obs = self.venv.reset()
         start = np.ones(self.num_envs, dtype=bool)
-        self._base_action, self._state = self.base.predict(obs, state=None, episode_start=start)
-        return augment(obs, self._base_action)
+        self._base_action, self._state, aug = self.comp.observe(obs, None, start)
+        self._last_aug = aug
+        return aug
 
     def step_async(self, actions: np.ndarray) -> None:
-        self.venv.step_async(combine(self._base_action, np.asarray(actions).reshape(-1, 1), self.scale))
+        self.venv.step_async(self.comp.act(self._base_action, actions, self._state))
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
-        last = self._base_action
+        last = self._last_aug
+        n_base = self.venv.observation_space.shape[0]
         for i in np.flatnonzero(dones):
             if "terminal_observation" in infos[i]:
-                infos[i]["terminal_observation"] = augment(infos[i]["terminal_observation"][None], last[i])[0]
+                term = infos[i]["terminal_observation"][None]
+                infos[i]["terminal_observation"] = np.concatenate([term, last[i:i + 1, n_base:]], axis=1)[0]
         # After an autoreset obs is the new episode's first observation: restart the base controller there.
-        self._base_action, self._state = self.base.predict(obs, state=self._state, episode_start=dones)
-        return augment(obs, self._base_action), rewards, dones, infos
+        self._base_action, self._state, aug = self.comp.observe(obs, self._state, dones)
+        self._last_aug = aug
+        return aug, rewards, dones, infos
 
 
 class ResidualPolicy:
     """A trained residual policy + its base controller, behind the predictor protocol."""
 
-    def __init__(self, base, policy, scale: float, name: str = "rl"):
-        self.base = base
-        self.policy = policy
-        self.scale = check_scale(scale)
+    def __init__(self, base, policy, spec: ResidualSpec | float, name: str = "rl"):
+        if not isinstance(spec, ResidualSpec):
+            spec = ResidualSpec(base=getattr(base, "name", "base"), scale=check_scale(spec))
+        self.comp = _Composition(base, spec)
+        self.base, self.policy, self.scale = base, policy, spec.scale
         self.name = name
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float32))
         base_state, pol_state = (None, None) if state is None else state
-        base_action, base_state = self.base.predict(obs, state=base_state, episode_start=episode_start)
-        res, pol_state = self.policy.predict(augment(obs, base_action), state=pol_state,
-                                             episode_start=episode_start, deterministic=deterministic)
-        return combine(base_action, res, self.scale), (base_state, pol_state)
+        base_action, base_state, aug = self.comp.observe(obs, base_state, episode_start)
+        res, pol_state = self.policy.predict(aug, state=pol_state, episode_start=episode_start,
+                                             deterministic=deterministic)
+        return self.comp.act(base_action, res, base_state), (base_state, pol_state)

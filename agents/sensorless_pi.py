@@ -89,7 +89,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents._common import ACCEL, ADHESION, DEMAND, LOAD_TORQUE, OMEGA, Scales, SlipDetector, as_batch, batch_state
+from agents._common import (
+    ACCEL,
+    ADHESION,
+    DEMAND,
+    LOAD_TORQUE,
+    OMEGA,
+    PREV_ACTION,
+    Scales,
+    SlipDetector,
+    as_batch,
+    batch_state,
+)
 
 NORMAL, RECOVER, RAMP = 0, 1, 2
 
@@ -158,7 +169,7 @@ class SensorlessPI:
                 "clean": zi.copy(), "dither": np.full(n, self.d_start), "slope": z.copy(), "allow": z.copy(),
                 "rec": zi.copy(), "t_slip": z.copy(), "t_best": z.copy(), "f_min": z.copy(), "f_best": z.copy(),
                 "sat": zi.copy(), "noise": np.full(n, self.detector.noise_init), "ramp_k": zi.copy(),
-                "n_soft": zi.copy()}
+                "n_soft": zi.copy(), "target": np.full(n, self.slope_target)}
 
     def _slope(self, st, w, f, k):
         """Adhesion slope d mu / d xi from the last dither period of speed and force differences."""
@@ -174,6 +185,14 @@ class SensorlessPI:
         to_slope = np.abs(w) / self.s.f_n  # dF/d omega_m -> d mu / d xi, with omega_m ~ V n_i / r
         stiff = k_low * to_slope > self.stiff_factor * self.slope_target
         return np.where(stiff, k_low, k_re) * to_slope, w_amp
+
+    def features(self, state) -> np.ndarray:
+        """Internal signals for a supervising policy, ``(n, 5)``: the slope estimate and the set-point over the
+        nominal target (slope clipped to [-5, 20]), and the mode (normal, recovering, ramping) one-hot."""
+        s0 = self.slope_target
+        mode = state["mode"]
+        return np.stack([np.clip(state["slope"] / s0, -5.0, 20.0), state["target"] / s0, mode == NORMAL,
+                         mode == RECOVER, mode == RAMP], axis=1).astype(np.float32)
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         s = self.s
@@ -199,7 +218,7 @@ class SensorlessPI:
         dither = np.clip(dither, self.d_min, self.d_max)
 
         # --- slip detection ------------------------------------------------------------------------------
-        applied = st["u_prev"] * s.t_max
+        applied = o[:, PREV_ACTION] * s.t_max  # what the env applied (a residual policy may scale our output)
         t_load = applied - s.j_eqv * a  # load torque from the shaft balance over the last step [N m]
         t_avg = 0.5 * (t_load + st["t_load_prev"])
         slipping = self.detector.slipping(a, st["a_prev"], applied, st["allow"], st["noise"]) & ~reset
@@ -220,7 +239,8 @@ class SensorlessPI:
 
         # --- NORMAL: integral action on the relative slope error (log domain) ----------------------------
         normal = (mode == NORMAL) & ~stop
-        err = np.clip((slope - self.slope_target) / self.slope_target, self.err_lo, self.err_hi)
+        target = st["target"]  # the set-point s* (a supervisor may set it per env; agents/residual.py)
+        err = np.clip((slope - target) / target, self.err_lo, self.err_hi)
         left = self.ki * np.minimum(err, self.e_knee) + self.ki_far * np.maximum(err - self.e_knee, 0.0)
         rate = np.where(err >= -1.0, left, -self.ki + self.k_neg * (err + 1.0))
         u_i = np.where(normal, u_i * np.exp(np.where(full, rate, self.blind_rate) * s.dt), u_i)

@@ -14,15 +14,16 @@ railgym/ReAdhesion-v0:
       past_peak: 2.0
       creep: 2.0
   n_envs: 8
-  n_timesteps: !!float 1e6
+  n_timesteps: !!float 2e6
   policy: MlpPolicy
   normalize:
     norm_obs: true
     norm_reward: true
-    gamma: 0.99
+    gamma: 0.995
   n_steps: 512
   batch_size: 256
-  gamma: 0.99
+  # The set-point acts through the PI's integrator (seconds): a 2 s horizon (0.995 at 10 ms).
+  gamma: 0.995
   gae_lambda: 0.95
   learning_rate: !!float 3e-4
   ent_coef: 0.0
@@ -32,6 +33,10 @@ railgym/ReAdhesion-v0:
   residual:
     base: sensorless_pi
     scale: 0.5
+    # The PI's integral action removes any constant torque correction: a second action supervises its
+    # slope set-point, s* = 0.6 x 2^(a), and the policy sees the PI's slope estimate and mode.
+    target_range: 1.0
+    features: true
   policy_kwargs:
     net_arch: [64, 64]
     log_std_init: -2.0

@@ -51,3 +51,45 @@ def test_wrapper_and_policy_apply_the_same_actions():
         assert r[0] == np.float32(r1)
         np.testing.assert_allclose(a[0, 0], 0.85 * o[4], rtol=1e-6)  # (1 + 0.5 * -0.3) x the demand
     assert augment(o[None], np.array([[0.1]])).shape == (1, 7)
+
+
+def test_set_point_supervision_wrapper_equals_policy_and_moves_the_target():
+    """With target_range > 0 the second action sets the sensorless PI's slope target s*_0 2^(R a): the
+    wrapper and the policy give the same actions step for step, the base sees the new target from its next
+    step on, the features are observed, and an episode start restores s*_0."""
+    from agents.residual import ResidualSpec
+    from agents.sensorless_pi import SensorlessPI
+
+    spec = ResidualSpec(base="sensorless_pi", scale=0.5, target_range=1.0, features=True)
+    base_env = RailVecEnv(1, scenario="dry")
+    venv = ResidualVecEnv(base_env, SensorlessPI.from_env(base_env), spec)
+    assert venv.action_space.shape == (2,)
+    assert venv.observation_space.shape == (base_env.observation_space.shape[0] + 1 + 5,)
+    venv.seed(2)
+    obs = venv.reset()
+    env = ReAdhesionEnv(scenario="dry")
+    o, _ = env.reset(seed=2)
+    policy_base = SensorlessPI.from_env(env)
+
+    class _Two(_Constant):
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            self.seen.append(np.array(obs))
+            return np.array([[0.1, -1.0]], dtype=np.float32), state
+
+    pol = ResidualPolicy(policy_base, _Two(None), spec)
+    state, start = None, np.array([True])
+    for _ in range(60):
+        a, state = pol.predict(o[None], state=state, episode_start=start)
+        np.testing.assert_array_equal(pol.policy.seen[-1], obs)
+        start = np.array([False])
+        obs, r, _, _ = venv.step(np.array([[0.1, -1.0]], dtype=np.float32))
+        o, r1, *_ = env.step(a[0])
+        assert r[0] == np.float32(r1)
+    assert state[0]["target"][0] == pytest.approx(0.5 * policy_base.slope_target)  # 2^-1
+    assert obs[0, -4] == pytest.approx(0.5)  # the target feature, relative to s*_0
+    _, st = policy_base.predict(o[None], state=state[0], episode_start=np.array([True]))
+    assert st["target"][0] == pytest.approx(policy_base.slope_target)
+    with pytest.raises(ValueError, match="target_range"):
+        ResidualVecEnv(RailVecEnv(1, scenario="dry"), NoControl(), ResidualSpec(base="no_control", target_range=1.0))
+    with pytest.raises(ValueError, match="unknown"):
+        ResidualSpec.from_dict({"base": "sensorless_pi", "gain": 2})
