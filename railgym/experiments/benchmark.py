@@ -20,6 +20,7 @@ import numpy as np
 
 from railgym.evaluation import Episode, run_episode
 from railgym.io import save_figure, write_csv_records, write_json, write_text
+from railgym.scenarios import HELD_OUT_SEEDS
 
 DEFAULT_SCENARIOS = ("paper", "random:0", "random:1", "random:2")
 FULL_SCENARIOS = ("paper", "dry_to_very_low", "leaves", "oil", "wet", "low", "very_low") + tuple(
@@ -82,17 +83,25 @@ def _mean(records, key):
     return float(np.mean(vals)) if vals else float("nan")
 
 
+def _random_group(scenario: str) -> str | None:
+    """'held_out' for random:N with N < HELD_OUT_SEEDS (never trained or tuned on), 'validation' for the
+    training distribution's random:N >= HELD_OUT_SEEDS, None for a named scenario."""
+    if not scenario.startswith("random:") or not scenario[7:].isdigit():
+        return None
+    return "held_out" if int(scenario[7:]) < HELD_OUT_SEEDS else "validation"
+
+
 def summarise(records: list[dict], controllers) -> dict:
     out = {}
     for c in controllers:
         rc = [r for r in records if r["controller"] == c]
-        held = [r for r in rc if r["scenario"].startswith("random:")]
         paper = [r for r in rc if r["scenario"] == "paper"]
-        out[c] = {
-            "paper": {m: _mean(paper, m) for m in METRICS},
-            "held_out": {m: _mean(held, m) for m in METRICS},
-            "all": {m: _mean(rc, m) for m in METRICS},
-        }
+        out[c] = {"paper": {m: _mean(paper, m) for m in METRICS}}
+        for group in ("held_out", "validation"):
+            rg = [r for r in rc if _random_group(r["scenario"]) == group]
+            if rg or group == "held_out":
+                out[c][group] = {m: _mean(rg, m) for m in METRICS}
+        out[c]["all"] = {m: _mean(rc, m) for m in METRICS}
     return out
 
 
@@ -108,12 +117,13 @@ def markdown_table(records: list[dict], controllers, scenarios) -> str:
                 f"| {c} | {s} | {_mean(rs, 'utilisation'):.3f} | {100 * _mean(rs, 'time_past_peak_frac'):.1f} % | "
                 f"{_mean(rs, 'max_creepage'):.3f} | {_mean(rs, 'recovery_time_s'):.2f} | "
                 f"{_mean(rs, 'wear_energy_j') / 1e6:.3f} | {_mean(rs, 'adhesion_force_rmse_n'):.0f} |")
-        held = [r for r in records if r["controller"] == c and r["scenario"].startswith("random:")]
-        if held and len({r["scenario"] for r in held}) > 1:
-            lines.append(f"| {c} | **held-out mean** | {_mean(held, 'utilisation'):.3f} | "
-                         f"{100 * _mean(held, 'time_past_peak_frac'):.1f} % | {_mean(held, 'max_creepage'):.3f} | "
-                         f"{_mean(held, 'recovery_time_s'):.2f} | {_mean(held, 'wear_energy_j') / 1e6:.3f} | "
-                         f"{_mean(held, 'adhesion_force_rmse_n'):.0f} |")
+        for group, label in (("held_out", "held-out mean"), ("validation", "validation mean")):
+            rg = [r for r in records if r["controller"] == c and _random_group(r["scenario"]) == group]
+            if rg and len({r["scenario"] for r in rg}) > 1:
+                lines.append(f"| {c} | **{label}** | {_mean(rg, 'utilisation'):.3f} | "
+                             f"{100 * _mean(rg, 'time_past_peak_frac'):.1f} % | {_mean(rg, 'max_creepage'):.3f} | "
+                             f"{_mean(rg, 'recovery_time_s'):.2f} | {_mean(rg, 'wear_energy_j') / 1e6:.3f} | "
+                             f"{_mean(rg, 'adhesion_force_rmse_n'):.0f} |")
     return "\n".join(lines) + "\n"
 
 
