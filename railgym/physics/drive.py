@@ -172,20 +172,16 @@ def _steady_voltage(i_d, i_q, omega_m, d):
 
 
 @nb.njit(cache=True)
-def _voltage_iq_limit(i_d, omega_m, sign, d):
-    """Largest |i_q| (torque current of sign ``sign``) whose steady state needs at most ``IQ_MODULATION``
-    of the voltage at flux current ``i_d``; the current limit where the voltage does not bind."""
-    i_max = d[D_IMAX]
-    hi = math.sqrt(max(i_max * i_max - i_d * i_d, 0.0))
-    if i_d <= 1e-9:
-        return hi
+def _voltage_iq_limit(i_d, omega_m, sign, hi, d):
+    """Largest |i_q| <= ``hi`` (torque current of sign ``sign``) whose steady state needs at most
+    ``IQ_MODULATION`` of the voltage at flux current ``i_d`` > 0 (bisection to 2^-16 of ``hi``, ~0.02 A)."""
     u_lim = IQ_MODULATION * d[D_UMAX]
     if _steady_voltage(i_d, sign * hi, omega_m, d) <= u_lim:
         return hi
     lo = 0.0
     if _steady_voltage(i_d, 0.0, omega_m, d) > u_lim:
         return 0.0
-    for _ in range(30):  # |u| rises monotonically with |i_q| on the motoring side; 2^-30 of I_max
+    for _ in range(16):  # |u| rises monotonically with |i_q| from i_q = 0 (railgym.physics.capability)
         mid = 0.5 * (lo + hi)
         if _steady_voltage(i_d, sign * mid, omega_m, d) <= u_lim:
             lo = mid
@@ -234,21 +230,24 @@ def drive_kernel(i_a, i_b, psi_a, psi_b, omega_m, t_cmd, d, state, u_out):
     iq_max = math.sqrt(max(i_max * i_max - id_ref * id_ref, 0.0))
     # The voltage a steady state at the flux reference would need (not the transient i_d* of the flux loop).
     sign = math.copysign(1.0, iq_ref)
-    iq_volt = _voltage_iq_limit(psi_ref / lm, omega_m, sign, d)
+    id_ss = psi_ref / lm
+    iq_c = min(abs(iq_ref), iq_max)
+    binding = id_ss > 1e-9 and _steady_voltage(id_ss, sign * iq_c, omega_m, d) > IQ_MODULATION * d[D_UMAX]
     # Field weakening, for the next sample. While the voltage limits the torque current below the command,
     # the flux reference moves towards the flux that allows the most torque (it compares the steady-state
     # torque at 2 % less flux); otherwise it follows the modulation (lowered above FW_MODULATION, restored
     # below it).
-    if abs(iq_ref) > iq_volt and iq_volt < iq_max:
+    if binding:
+        iq_max = _voltage_iq_limit(id_ss, omega_m, sign, iq_c, d)
         lower = 0.98 * psi_ref
-        gain = lower * _voltage_iq_limit(lower / lm, omega_m, sign, d) - psi_ref * iq_volt
+        hi_lower = math.sqrt(max(i_max * i_max - (lower / lm) ** 2, 0.0))
+        gain = lower * _voltage_iq_limit(lower / lm, omega_m, sign, hi_lower, d) - psi_ref * iq_max
         step = d[D_KFW] * d[D_TS] * FW_SEEK_RATE
         r_fw += step if gain > 0.0 else -step
         r_fw += d[D_KFW] * d[D_TS] * max(state[DS_UMOD] - FW_MODULATION, 0.0)
     else:
         r_fw += d[D_KFW] * d[D_TS] * (state[DS_UMOD] - FW_MODULATION)
     state[DS_FW] = min(max(r_fw, 0.0), FW_MAX_REDUCTION)
-    iq_max = min(iq_max, iq_volt)
     if iq_ref > iq_max:
         iq_ref = iq_max
     elif iq_ref < -iq_max:
