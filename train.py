@@ -78,6 +78,30 @@ def build_policy_kwargs(pk: dict | None) -> dict:
     return pk
 
 
+def linear_schedule(value: float):
+    """``value`` x the remaining progress (1 at the start, 0 at the end): rl-zoo's ``lin_<value>``."""
+
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * value
+
+    return schedule
+
+
+def build_schedules(hp: dict) -> dict:
+    """``learning_rate``/``clip_range`` given as ``lin_<float>`` become linear schedules."""
+    out = dict(hp)
+    for key in ("learning_rate", "clip_range"):
+        v = out.get(key)
+        if isinstance(v, str):
+            if not v.startswith("lin_"):
+                raise SystemExit(f"{key}: expected a number or lin_<number>, got {v!r}")
+            try:
+                out[key] = linear_schedule(float(v[4:]))
+            except ValueError:
+                raise SystemExit(f"{key}: expected lin_<number>, got {v!r}") from None
+    return out
+
+
 def build_action_noise(spec: dict | None, n_actions: int):
     if not spec:
         return None
@@ -228,7 +252,8 @@ def main(argv=None) -> int:
         if noise_spec:
             extra["action_noise"] = build_action_noise(noise_spec, env.action_space.shape[0])
         model = cls(policy, env, seed=seed, device=args.device, verbose=args.verbose,
-                    tensorboard_log=str(run_dir / "tb"), policy_kwargs=policy_kwargs, **hp, **extra)
+                    tensorboard_log=str(run_dir / "tb"), policy_kwargs=policy_kwargs, **build_schedules(hp),
+                    **extra)
         done_steps = 0
 
     callbacks = [CheckpointCallback(save_freq=max(args.save_freq // n_envs, 1), save_path=str(run_dir / "checkpoints"),

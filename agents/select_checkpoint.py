@@ -1,0 +1,103 @@
+"""Pick a train.py run's checkpoint on validation scenarios and export it as a policy prefix.
+
+    python -m agents.select_checkpoint logs/ppo/my_run --steps 300000 500000 700000 --out agents/policies/readhesion
+
+Each checkpoint (``checkpoints/rl_model_<steps>_steps.zip`` + its VecNormalize statistics) is evaluated by
+the benchmark (railgym.experiments.benchmark: traction, EKF, 10 ms, no early termination) on
+``random:100000 .. 100000 + n - 1`` (default n = 24): scenarios of the *training* distribution, never the
+held-out ``random:N < 100000`` that the benchmark reports. The reference controller (default
+``sensorless_pi``, the policy's residual base) runs on the same scenarios. The chosen checkpoint is the one
+with the highest mean utilisation among those whose mean time past the peak is at most the reference's;
+when none qualifies, the one with the highest ``utilisation - penalty x past-peak fraction``. The choice,
+every score and the reference are written to ``<out>.json`` (``selection``) next to the exported
+``<out>.zip`` and ``<out>_vecnormalize.pkl``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+VALIDATION_FIRST = 100_000
+
+
+def _scores(records: list[dict]) -> tuple[float, float]:
+    return (float(np.mean([r["utilisation"] for r in records])),
+            float(np.mean([r["time_past_peak_frac"] for r in records])))
+
+
+def export(run: Path, steps: int, prefix: Path) -> Path:
+    """Copy checkpoint ``steps`` of ``run`` to ``prefix.zip``/``prefix_vecnormalize.pkl`` with its policy.json."""
+    ck = run / "checkpoints"
+    model, vn = ck / f"rl_model_{steps}_steps.zip", ck / f"rl_model_vecnormalize_{steps}_steps.pkl"
+    if not model.is_file():
+        raise SystemExit(f"no checkpoint {model}")
+    prefix.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(model, prefix.with_suffix(".zip"))
+    if vn.is_file():
+        shutil.copyfile(vn, prefix.parent / (prefix.name + "_vecnormalize.pkl"))
+    cfg = yaml.safe_load((run / "config.yml").read_text())
+    hp = cfg["hyperparams"]
+    meta = {"algo": cfg["algo"], "env_kwargs": hp.get("env_kwargs", {}), "residual": hp.get("residual"),
+            "trained_with": {"run": str(run), "command": (run / "command.txt").read_text().strip()
+                             if (run / "command.txt").is_file() else None, "seed": cfg.get("seed"),
+                             "steps": int(steps)}}
+    prefix.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
+    return prefix
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run", type=Path, help="a train.py run folder")
+    ap.add_argument("--steps", type=int, nargs="+", required=True, help="checkpoint step counts to compare")
+    ap.add_argument("--out", type=Path, required=True, help="export prefix of the chosen checkpoint")
+    ap.add_argument("--n-scenarios", type=int, default=24, help="validation scenarios random:100000..")
+    ap.add_argument("--reference", default="sensorless_pi")
+    ap.add_argument("--penalty", type=float, default=2.0)
+    args = ap.parse_args(argv)
+    if args.n_scenarios < 1:
+        ap.error("--n-scenarios must be >= 1")
+    from railgym.experiments import benchmark
+
+    scenarios = [f"random:{VALIDATION_FIRST + k}" for k in range(args.n_scenarios)]
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        ref = benchmark.run([args.reference], scenarios, [0], out=tmp / "ref", progress=False)["records"]
+        ref_u, ref_p = _scores(ref)
+        print(f"{args.reference}: utilisation {ref_u:.4f}, past the peak {100 * ref_p:.2f} %", flush=True)
+        scores = {}
+        for steps in args.steps:
+            prefix = export(args.run, steps, tmp / f"ck_{steps}")
+            recs = benchmark.run(["rl"], scenarios, [0], out=tmp / f"val_{steps}", progress=False,
+                                 policy=prefix)["records"]
+            scores[steps] = _scores(recs)
+            print(f"{steps}: utilisation {scores[steps][0]:.4f}, past the peak {100 * scores[steps][1]:.2f} %",
+                  flush=True)
+    ok = [s for s, (u, p) in scores.items() if p <= ref_p]
+    if ok:
+        best, rule = max(ok, key=lambda s: scores[s][0]), "highest utilisation with no more time past the peak"
+    else:
+        best = max(scores, key=lambda s: scores[s][0] - args.penalty * scores[s][1])
+        rule = f"none has no more time past the peak: highest utilisation - {args.penalty} x past-peak fraction"
+    export(args.run, best, args.out)
+    meta = json.loads(args.out.with_suffix(".json").read_text())
+    meta["selection"] = {"rule": rule, "scenarios": f"{scenarios[0]} .. {scenarios[-1]}", "seed": 0,
+                         "reference": {"controller": args.reference, "utilisation": ref_u,
+                                       "time_past_peak_frac": ref_p},
+                         "checkpoints": {str(s): {"utilisation": u, "time_past_peak_frac": p}
+                                         for s, (u, p) in scores.items()},
+                         "chosen": int(best)}
+    args.out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
+    print(f"chosen: {best} steps ({rule}); exported to {args.out}.zip")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
