@@ -79,10 +79,13 @@ Tuning and reasoning
   creepage is a poor coordinate and the slope past the peak is only -0.02); the drive-limit clamp stopped
   an integrator windup above base speed.
 
-Measured (traction, EKF, 10 ms, max_creepage=None): paper 0.923 utilisation, 0.17 % of the time past the
-peak (seeds 0-5: 0.911-0.927 and 0.14-0.17 %); dry_to_very_low 0.869 / 2.3 % (the recovery from the
-drop: at very-low adhesion the wheel needs ~0.3 s to come back even while braking); tuning set
-random:100000-100079 mean 0.85 / 0.85 %.
+Measured (traction, EKF, 10 ms, max_creepage=None) when tuned: paper 0.923 utilisation, 0.17 % of the
+time past the peak (seeds 0-5: 0.911-0.927 and 0.14-0.17 %); dry_to_very_low 0.869 / 2.3 % (the recovery
+from the drop: at very-low adhesion the wheel needs ~0.3 s to come back even while braking); tuning set
+random:100000-100079 mean 0.85 / 0.85 %. With the drive's voltage-limited torque current and the
+capability-capped achievable traction (later): paper 0.919 / 0.1 % (seed 0), 0.920 over seeds 0-2;
+random:100000-100023 0.877 / 0.94 %. The applied torque is read from the observation (``prev_action``),
+so a supervising policy that scales the output does not bias the slip detector.
 """
 
 from __future__ import annotations

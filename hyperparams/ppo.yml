@@ -1,41 +1,45 @@
 # PPO hyperparameters, keyed by env id (rl-baselines3-zoo style). Values are YAML, never eval'd.
-# The shipped policy is a residual on the sensorless PI (agents/residual.py): a from-scratch policy over the
-# full +-3.6 kN m action range explores by slipping the wheel (on very-low rail the usable torque is 4 % of
-# the range); drop the `residual` entry to train one anyway.
+# The shipped policy (agents/policies/readhesion.*) is this configuration, seed 6, its 700k-step checkpoint
+# chosen by agents/select_checkpoint.py on random:100000-100023. It is a residual on the sensorless PI
+# (agents/residual.py): a from-scratch policy over the full +-3.6 kN m action range explores by slipping the
+# wheel (on very-low rail the usable torque is 4 % of the range); drop the `residual` entry to train one.
 railgym/ReAdhesion-v0:
   env_kwargs:
     preset: traction
     scenario: random
     history: 4
-    # Near the peak the traction term is flat: weigh excursions past it heavily, so that utilisation is
-    # not bought with time on the unstable side (at the default weights a 150k-step policy gained 1.3
-    # points of utilisation over its base but spent 1.9 % of the time past the peak against 0.3 %).
+    # Near the peak the traction term is flat: weigh excursions past it, so that utilisation is not bought
+    # with time on the unstable side. Measured on random:100000-100023 (1M steps each): 2 / 2 with the
+    # wider residual below drifted to 2-8 % past the peak; 5 / 3 made the policy conservative (0.6-0.7 %
+    # past the peak, utilisation 0.84-0.87 against the PI's 0.877); 2.5 / 2.0 gave 0.88 at 0.6-1.0 %.
     reward:
-      past_peak: 2.0
+      past_peak: 2.5
       creep: 2.0
   n_envs: 8
-  n_timesteps: !!float 2e6
+  n_timesteps: !!float 1e6
   policy: MlpPolicy
   normalize:
     norm_obs: true
     norm_reward: true
     gamma: 0.995
-  n_steps: 512
+  n_steps: 1024
   batch_size: 256
   # The set-point acts through the PI's integrator (seconds): a 2 s horizon (0.995 at 10 ms).
   gamma: 0.995
   gae_lambda: 0.95
-  learning_rate: !!float 3e-4
+  # A constant 3e-4 with 10 epochs collapsed late in training (episode return -30 % after 1.5M steps).
+  learning_rate: lin_1e-4
   ent_coef: 0.0
   clip_range: 0.2
-  n_epochs: 10
+  n_epochs: 5
   max_grad_norm: 0.5
   residual:
     base: sensorless_pi
-    scale: 0.5
+    scale: 0.25
     # The PI's integral action removes any constant torque correction: a second action supervises its
-    # slope set-point, s* = 0.6 x 2^(a), and the policy sees the PI's slope estimate and mode.
-    target_range: 1.0
+    # slope set-point, s* = 0.6 x 2^(0.5 a) in [0.42, 0.85], and the policy sees the PI's slope estimate
+    # and mode. A range of 1.0 (s* in [0.3, 1.2]) with scale 0.5 drifted past the peak.
+    target_range: 0.5
     features: true
   policy_kwargs:
     net_arch: [64, 64]
