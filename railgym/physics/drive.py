@@ -181,7 +181,10 @@ def _voltage_iq_limit(i_d, omega_m, sign, hi, d):
     lo = 0.0
     if _steady_voltage(i_d, 0.0, omega_m, d) > u_lim:
         return 0.0
-    for _ in range(16):  # |u| rises monotonically with |i_q| from i_q = 0 (railgym.physics.capability)
+    # Motoring, |u| rises monotonically with |i_q| (railgym.physics.capability). Braking, the negative slip
+    # lowers omega_e and |u| need not be monotone; the bisection keeps a feasible lower end, so the limit it
+    # returns is feasible, at worst below the largest one (conservative braking torque above base speed).
+    for _ in range(16):
         mid = 0.5 * (lo + hi)
         if _steady_voltage(i_d, sign * mid, omega_m, d) <= u_lim:
             lo = mid
