@@ -99,3 +99,21 @@ def test_evaluate_py_smoke(tmp_path):
     assert "sensorless_pi" in (out / "results.md").read_text()
     for fig in ("utilisation.png", "creepage_paper.png", "operating_points.png"):
         assert (out / fig).stat().st_size > 1000
+
+
+def test_paired_differences_against_the_reference():
+    from railgym.experiments.benchmark import paired_differences, paired_table
+
+    recs = []
+    for k, (u_ref, u_c) in enumerate(((0.80, 0.82), (0.70, 0.71), (0.90, 0.93))):
+        for c, u in (("sensorless_pi", u_ref), ("rl", u_c)):
+            recs.append({"controller": c, "scenario": f"random:{k}", "seed": 0, "utilisation": u,
+                         "time_past_peak_frac": 0.01 if c == "rl" else 0.0})
+    recs.append({"controller": "rl", "scenario": "random:100001", "seed": 0, "utilisation": 0.0,
+                 "time_past_peak_frac": 1.0})  # validation: not paired
+    d = paired_differences(recs, ["sensorless_pi", "rl"])["rl"]
+    assert d["n_episodes"] == 3
+    assert d["utilisation"]["mean"] == pytest.approx(0.02)
+    assert d["utilisation"]["se"] == pytest.approx(np.std([0.02, 0.01, 0.03], ddof=1) / np.sqrt(3))
+    assert d["time_past_peak_frac"]["mean"] == pytest.approx(0.01) and d["time_past_peak_frac"]["se"] == 0.0
+    assert "| rl | 3 | +0.0200 +- 0.0058 | +1.00 +- 0.00 |" in paired_table({"rl": d})

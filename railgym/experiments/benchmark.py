@@ -69,8 +69,11 @@ def run(controllers, scenarios, seeds, out="out/benchmark", episodes: int = 1, p
     write_json(out / "results.json", records)
     write_csv_records(out / "results.csv", records)
     table = markdown_table(records, controllers, [s.name for s in scen_objs])
+    paired = paired_differences(records, controllers)
+    table += paired_table(paired)
     write_text(out / "results.md", table)
     summary = summarise(records, controllers)
+    summary["paired_vs_" + PAIRED_REFERENCE] = paired
     summary["wall_time_s"] = wall
     summary["n_episodes"] = len(records)
     write_json(out / "summary.json", summary)
@@ -103,6 +106,43 @@ def summarise(records: list[dict], controllers) -> dict:
                 out[c][group] = {m: _mean(rg, m) for m in METRICS}
         out[c]["all"] = {m: _mean(rc, m) for m in METRICS}
     return out
+
+
+PAIRED_REFERENCE = "sensorless_pi"
+
+
+def paired_differences(records: list[dict], controllers, reference: str = PAIRED_REFERENCE) -> dict:
+    """Per controller, the mean and standard error of (controller - reference) over the held-out episodes
+    both ran (same scenario and seed): the paired comparison removes the scenario-to-scenario spread, which
+    is larger than the differences between good controllers."""
+    ref = {(r["scenario"], r["seed"]): r for r in records
+           if r["controller"] == reference and _random_group(r["scenario"]) == "held_out"}
+    out = {}
+    for c in controllers:
+        if c == reference:
+            continue
+        pairs = [(r, ref[(r["scenario"], r["seed"])]) for r in records
+                 if r["controller"] == c and (r["scenario"], r["seed"]) in ref]
+        if len(pairs) < 2:
+            continue
+        entry = {"n_episodes": len(pairs)}
+        for m in ("utilisation", "time_past_peak_frac"):
+            d = np.array([a[m] - b[m] for a, b in pairs], dtype=float)
+            entry[m] = {"mean": float(d.mean()), "se": float(d.std(ddof=1) / np.sqrt(d.size))}
+        out[c] = entry
+    return out
+
+
+def paired_table(paired: dict, reference: str = PAIRED_REFERENCE) -> str:
+    if not paired:
+        return ""
+    lines = ["", f"Paired differences against {reference} over the held-out episodes both ran (mean +- standard "
+             "error):", "", "| controller | episodes | utilisation | time past peak [points] |", "|---|---|---|---|"]
+    for c, e in paired.items():
+        u, p = e["utilisation"], e["time_past_peak_frac"]
+        lines.append(f"| {c} | {e['n_episodes']} | {u['mean']:+.4f} +- {u['se']:.4f} | "
+                     f"{100 * p['mean']:+.2f} +- {100 * p['se']:.2f} |")
+    return "\n".join(lines) + "\n"
 
 
 def markdown_table(records: list[dict], controllers, scenarios) -> str:
