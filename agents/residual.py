@@ -87,11 +87,11 @@ def augment(obs: np.ndarray, base_action: np.ndarray, features: np.ndarray | Non
     return np.concatenate(cols, axis=1).astype(np.float32)
 
 
-def check_scale(scale: float) -> float:
-    scale = float(scale)
-    if not 0.0 < scale <= 1.0:
-        raise ValueError(f"residual scale must be in (0, 1], got {scale}")
-    return scale
+def as_spec(base, spec: ResidualSpec | float) -> ResidualSpec:
+    """``spec`` itself, or a torque-residual-only spec with that scale (validated by ResidualSpec)."""
+    if isinstance(spec, ResidualSpec):
+        return spec
+    return ResidualSpec(base=getattr(base, "name", "base"), scale=float(spec))
 
 
 class _Composition:
@@ -126,8 +126,7 @@ class ResidualVecEnv(VecEnvWrapper):
     """SB3 ``VecEnv`` wrapper: the agent's action is the residual on ``base``'s action (+ its set-point)."""
 
     def __init__(self, venv, base, spec: ResidualSpec | float):
-        if not isinstance(spec, ResidualSpec):
-            spec = ResidualSpec(base=getattr(base, "name", "base"), scale=check_scale(spec))
+        spec = as_spec(base, spec)
         self.comp = _Composition(base, spec)
         self.base, self.scale = base, spec.scale
         obs_space = venv.observation_space
@@ -168,8 +167,7 @@ class ResidualPolicy:
     """A trained residual policy + its base controller, behind the predictor protocol."""
 
     def __init__(self, base, policy, spec: ResidualSpec | float, name: str = "rl"):
-        if not isinstance(spec, ResidualSpec):
-            spec = ResidualSpec(base=getattr(base, "name", "base"), scale=check_scale(spec))
+        spec = as_spec(base, spec)
         self.comp = _Composition(base, spec)
         self.base, self.policy, self.scale = base, policy, spec.scale
         self.name = name

@@ -18,53 +18,48 @@ above its reference law) and ``i_q >= 0`` subject to
   (``FW_MODULATION`` = 0.95; ``modulation=1`` gives the inverter's hard ceiling),
 * ``i_d^2 + i_q^2 <= I_max^2``, and the nameplate ``T <= min(T_max, P_max / |omega_m|)``.
 
-For each flux on a grid the largest feasible ``i_q`` is found by bisection (``|u|`` rises monotonically with
-``i_q`` from ``i_q = 0``, where its derivative is ``2 n_p omega i_d (1 - sigma) L_s R_s + ...`` > 0); the grid
-maximum is then refined by golden-section search on the flux. Pure numpy; the env tabulates it once.
+For each flux on a grid the largest feasible ``i_q`` is found by the drive's own bisection
+(``railgym.physics.drive.voltage_iq_limit``, run to 60 halvings; ``|u|`` rises monotonically with ``i_q``
+from ``i_q = 0``, where its derivative is ``2 n_p omega i_d (1 - sigma) L_s R_s + ...`` > 0); the grid
+maximum is then refined by golden-section search on the flux. The env tabulates it once.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 
+import numba as nb
 import numpy as np
 
-from railgym.physics.drive import FW_MODULATION, TorqueDriveParams
+from railgym.physics.drive import FW_MODULATION, TorqueDriveParams, voltage_iq_limit
+from railgym.physics.motor import M_KT, M_LM
 
 _BISECTIONS = 60
 _FLUX_GRID = 96
 _GOLDEN_ITERS = 40
 
 
-def _max_iq(drive: TorqueDriveParams, omega_m: np.ndarray, i_d: np.ndarray, u_lim: float) -> np.ndarray:
-    """Largest ``i_q >= 0`` with ``|u| <= u_lim`` and ``|i| <= I_max`` at flux current ``i_d`` (broadcast);
-    ``-1`` where even ``i_q = 0`` violates a limit."""
-    m = drive.motor
-    sls = m.sigma * m.l_s
-    w_el = m.n_p * omega_m
-
-    def volt(iq):
-        w_e = w_el + m.r_r * iq / (m.l_r * i_d)
-        return np.hypot(m.r_s * i_d - w_e * sls * iq, m.r_s * iq + w_e * m.l_s * i_d)
-
-    i_lim = drive.current_limit
-    hi = np.sqrt(np.maximum(i_lim**2 - i_d**2, 0.0))
-    lo = np.zeros_like(hi)
-    ok_hi = volt(hi) <= u_lim
-    for _ in range(_BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        good = volt(mid) <= u_lim
-        lo = np.where(good, mid, lo)
-        hi = np.where(good, hi, mid)
-    iq = np.where(ok_hi, np.sqrt(np.maximum(i_lim**2 - i_d**2, 0.0)), lo)
-    feasible = (volt(np.zeros_like(i_d)) <= u_lim) & (i_d < i_lim)
-    return np.where(feasible, iq, -1.0)
+@nb.njit(cache=True)
+def _torque_kernel(w, psi, u_lim, i_max, d, out):
+    """``out[k, j]``: the largest steady-state motoring torque at speed ``w[k]`` and flux ``psi[k, j]``
+    within ``u_lim`` and ``i_max`` (the drive's own voltage-limit search, run to ``_BISECTIONS``)."""
+    for k in range(psi.shape[0]):
+        for j in range(psi.shape[1]):
+            i_d = psi[k, j] / d[M_LM]
+            if i_d >= i_max:
+                out[k, j] = 0.0
+                continue
+            hi = math.sqrt(i_max * i_max - i_d * i_d)
+            iq = voltage_iq_limit(i_d, w[k], 1.0, hi, u_lim, _BISECTIONS, d)
+            out[k, j] = d[M_KT] * psi[k, j] * iq
 
 
-def _torque(drive: TorqueDriveParams, omega_m: np.ndarray, psi: np.ndarray, u_lim: float) -> np.ndarray:
-    m = drive.motor
-    iq = _max_iq(drive, omega_m, psi / m.l_m, u_lim)
-    return np.where(iq >= 0.0, 1.5 * m.n_p * m.l_m / m.l_r * psi * iq, 0.0)
+def _torque(d: np.ndarray, w: np.ndarray, psi: np.ndarray, u_lim: float, i_max: float) -> np.ndarray:
+    psi = np.ascontiguousarray(psi, dtype=float)
+    out = np.empty_like(psi)
+    _torque_kernel(np.ascontiguousarray(w[:, 0], dtype=float), psi, u_lim, i_max, d, out)
+    return out
 
 
 def torque_capability(drive: TorqueDriveParams, omega_m, modulation: float = FW_MODULATION) -> np.ndarray:
@@ -85,7 +80,8 @@ def torque_capability(drive: TorqueDriveParams, omega_m, modulation: float = FW_
     u_lim = modulation * drive.max_voltage
     psi_cap = drive.flux_ref * np.minimum(1.0, drive.base_speed / np.maximum(w, 1e-12))
     frac = np.linspace(1.0 / _FLUX_GRID, 1.0, _FLUX_GRID).reshape(1, -1)
-    t_grid = _torque(drive, w, psi_cap * frac, u_lim)
+    d, i_max = drive.pack(), drive.current_limit
+    t_grid = _torque(d, w, psi_cap * frac, u_lim, i_max)
     k = np.argmax(t_grid, axis=1)
     # Golden-section refinement between the neighbours of the best grid flux (the torque is unimodal there).
     a = np.maximum(k - 1, 0).astype(float).reshape(-1, 1)
@@ -94,10 +90,10 @@ def torque_capability(drive: TorqueDriveParams, omega_m, modulation: float = FW_
     g = (np.sqrt(5.0) - 1.0) / 2.0
     for _ in range(_GOLDEN_ITERS):
         c1, c2 = hi - g * (hi - lo), lo + g * (hi - lo)
-        left = _torque(drive, w, psi_cap * c1, u_lim) >= _torque(drive, w, psi_cap * c2, u_lim)
+        left = _torque(d, w, psi_cap * c1, u_lim, i_max) >= _torque(d, w, psi_cap * c2, u_lim, i_max)
         hi = np.where(left, c2, hi)
         lo = np.where(left, lo, c1)
-    t_best = np.maximum(t_grid.max(axis=1, keepdims=True), _torque(drive, w, psi_cap * 0.5 * (lo + hi), u_lim))
+    t_best = np.maximum(t_grid.max(axis=1, keepdims=True), _torque(d, w, psi_cap * 0.5 * (lo + hi), u_lim, i_max))
     out = np.minimum(t_best[:, 0], drive.torque_available(w[:, 0]))
     return out.reshape(shape)
 

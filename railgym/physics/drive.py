@@ -74,6 +74,7 @@ DS_ID, DS_IQ, DS_TREF, DS_UMOD, DS_IDREF, DS_IQREF, DS_FLUX, DS_FW = 0, 1, 2, 3,
 DRIVE_STATE_SIZE = 8
 FW_MODULATION = 0.95  # voltage-feedback field weakening keeps |u| / u_max at or below this
 FW_SEEK_RATE = 0.1  # flux-seeking step per sample, as a fraction of fw_bandwidth * T_s
+IQ_BISECTIONS = 16  # halvings of the voltage-limited torque-current search in the drive
 IQ_MODULATION = 0.95  # the torque current is limited to what a steady state within this modulation allows
 FW_MAX_REDUCTION = 0.9  # it may lower the flux reference to 10 % of the 1/omega law at most
 
@@ -172,10 +173,11 @@ def _steady_voltage(i_d, i_q, omega_m, d):
 
 
 @nb.njit(cache=True)
-def _voltage_iq_limit(i_d, omega_m, sign, hi, d):
-    """Largest |i_q| <= ``hi`` (torque current of sign ``sign``) whose steady state needs at most
-    ``IQ_MODULATION`` of the voltage at flux current ``i_d`` > 0 (bisection to 2^-16 of ``hi``, ~0.02 A)."""
-    u_lim = IQ_MODULATION * d[D_UMAX]
+def voltage_iq_limit(i_d, omega_m, sign, hi, u_lim, n_iter, d):
+    """Largest |i_q| <= ``hi`` (torque current of sign ``sign``) whose steady state at flux current
+    ``i_d`` > 0 needs at most the voltage ``u_lim`` (bisection, ``n_iter`` halvings of ``hi``); 0 when even
+    ``i_q = 0`` needs more. Shared by the drive (``IQ_MODULATION``, 16 halvings: ~0.02 A on ``traction``)
+    and railgym.physics.capability."""
     if _steady_voltage(i_d, sign * hi, omega_m, d) <= u_lim:
         return hi
     lo = 0.0
@@ -184,7 +186,7 @@ def _voltage_iq_limit(i_d, omega_m, sign, hi, d):
     # Motoring, |u| rises monotonically with |i_q| (railgym.physics.capability). Braking, the negative slip
     # lowers omega_e and |u| need not be monotone; the bisection keeps a feasible lower end, so the limit it
     # returns is feasible, at worst below the largest one (conservative braking torque above base speed).
-    for _ in range(16):
+    for _ in range(n_iter):
         mid = 0.5 * (lo + hi)
         if _steady_voltage(i_d, sign * mid, omega_m, d) <= u_lim:
             lo = mid
@@ -241,10 +243,12 @@ def drive_kernel(i_a, i_b, psi_a, psi_b, omega_m, t_cmd, d, state, u_out):
     # torque at 2 % less flux); otherwise it follows the modulation (lowered above FW_MODULATION, restored
     # below it).
     if binding:
-        iq_max = _voltage_iq_limit(id_ss, omega_m, sign, iq_c, d)
+        u_lim = IQ_MODULATION * d[D_UMAX]
+        iq_max = voltage_iq_limit(id_ss, omega_m, sign, iq_c, u_lim, IQ_BISECTIONS, d)
         lower = 0.98 * psi_ref
         hi_lower = math.sqrt(max(i_max * i_max - (lower / lm) ** 2, 0.0))
-        gain = lower * _voltage_iq_limit(lower / lm, omega_m, sign, hi_lower, d) - psi_ref * iq_max
+        iq_lower = voltage_iq_limit(lower / lm, omega_m, sign, hi_lower, u_lim, IQ_BISECTIONS, d)
+        gain = lower * iq_lower - psi_ref * iq_max
         step = d[D_KFW] * d[D_TS] * FW_SEEK_RATE
         r_fw += step if gain > 0.0 else -step
         r_fw += d[D_KFW] * d[D_TS] * max(state[DS_UMOD] - FW_MODULATION, 0.0)
