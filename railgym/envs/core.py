@@ -18,9 +18,9 @@ from railgym._validation import check_choice, check_integer_ratio, check_positiv
 from railgym.envs import pipeline as pl
 from railgym.envs.reward import RewardWeights, combine, reward_terms
 from railgym.physics.capability import cached_capability_table
-from railgym.physics.contact import CONDITION_SIZE
+from railgym.physics.contact import CONDITION_SIZE, peak_kernel
 from railgym.physics.drive import new_drive_state
-from railgym.physics.plant import X_W
+from railgym.physics.plant import O_XI, OUTPUT_SIZE, P_EPS, P_FN, P_VREG, X_W, plant_outputs_kernel
 from railgym.presets import PRESETS, get_preset
 from railgym.scenarios import Scenario, ScenarioSource
 
@@ -30,6 +30,9 @@ OBS_CLIP = 10.0
 CAPABILITY_TOP_SPEED = 60.0  # [m/s] the capability table spans 0..60 m/s (held at its last value beyond)
 
 BASE_OBS = ("omega_m_est", "accel_est", "load_torque_est", "adhesion_coeff_est", "demand", "prev_action")
+#: Truth appended with ``privileged=True`` (never available to a real drive): true creepage [-], true creepage
+#: at the adhesion peak [-], true vehicle speed / V_SCALE.
+PRIVILEGED_OBS = ("privileged_creepage", "privileged_peak_creepage", "privileged_vehicle_speed")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -44,6 +47,7 @@ class EnvConfig:
     flux_source: str = "estimator"
     ground_speed_sensor: bool = False
     ground_speed_noise: float = 0.05
+    privileged: bool = False
     history: int = 1
     reward: RewardWeights = field(default_factory=RewardWeights)
     max_creepage: float | None = 1.0
@@ -62,6 +66,8 @@ class EnvConfig:
         if not isinstance(self.ground_speed_sensor, bool):
             raise ValueError(f"{owner}: ground_speed_sensor must be True or False, got {self.ground_speed_sensor!r}")
         check_range(owner, "ground_speed_noise", self.ground_speed_noise, 0.0, 5.0)
+        if not isinstance(self.privileged, bool):
+            raise ValueError(f"{owner}: privileged must be True or False, got {self.privileged!r}")
         if not isinstance(self.history, int) or isinstance(self.history, bool) or not 1 <= self.history <= 64:
             raise ValueError(f"{owner}: history must be an integer in [1, 64], got {self.history!r}")
         object.__setattr__(self, "reward", from_mapping(RewardWeights, self.reward, f"{owner}: reward"))
@@ -73,7 +79,8 @@ class EnvConfig:
 
     @property
     def obs_names(self) -> tuple[str, ...]:
-        base = BASE_OBS + (("ground_speed",) if self.ground_speed_sensor else ())
+        base = (BASE_OBS + (("ground_speed",) if self.ground_speed_sensor else ())
+                + (PRIVILEGED_OBS if self.privileged else ()))
         if self.history == 1:
             return base
         return tuple(f"{n}[t-{k}]" for k in range(self.history) for n in base)
@@ -135,7 +142,7 @@ class EnvCore:
         self.demand_f: list[np.ndarray] = [np.ones(1)] * n
         self.scenarios: list[Scenario | None] = [None] * n
         self.clip_count = np.zeros(n, dtype=np.int64)
-        self.obs_dim_base = len(BASE_OBS) + (1 if config.ground_speed_sensor else 0)
+        self.obs_dim_base = len(config.obs_names) // config.history
         self.hist = np.zeros((n, config.history, self.obs_dim_base))
         self.durations = np.full(n, np.inf)
         # parallel=True spreads a batch over numba's threads (a single axle stays on the calling thread).
@@ -187,6 +194,17 @@ class EnvCore:
         self.out[i] = 0.0
         self.out[i, pl.Q_W_HAT] = self.xh[i, 4]
         self.out[i, pl.Q_V] = veh.speed
+        # The truth at the start (rolling, zero creepage): rail condition and adhesion peak.
+        cond = np.zeros(CONDITION_SIZE)
+        outs = np.zeros(OUTPUT_SIZE)
+        p = self.p[i]
+        plant_outputs_kernel(0.0, self.x[i], p, self.r_starts[i], self.r_table[i], self.r_trans[i],
+                             self.r_axis[i], cond, outs)
+        xi_star, f_star = peak_kernel(veh.speed, p[P_VREG], p[P_FN], p[P_EPS], cond, pl.PEAK_MAX_CREEPAGE)
+        self.out[i, pl.Q_XI] = outs[O_XI]
+        self.out[i, pl.Q_MU0] = cond[0]
+        self.out[i, pl.Q_XI_PEAK] = xi_star
+        self.out[i, pl.Q_F_PEAK] = f_star
         ground = sensor_rng.standard_normal(1) if self.cfg.ground_speed_sensor else None
         obs = self._base_obs(np.array([i]), ground=ground)
         self.hist[i] = obs[0]
@@ -222,6 +240,8 @@ class EnvCore:
         ]
         if self.cfg.ground_speed_sensor:
             cols.append((o[:, pl.Q_V] + ground * self.cfg.ground_speed_noise) / V_SCALE)
+        if self.cfg.privileged:
+            cols += [o[:, pl.Q_XI], o[:, pl.Q_XI_PEAK], o[:, pl.Q_V] / V_SCALE]
         return np.clip(np.stack(cols, axis=1), -OBS_CLIP, OBS_CLIP)
 
     def observation(self, idx: np.ndarray) -> np.ndarray:

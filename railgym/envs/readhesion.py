@@ -57,8 +57,8 @@ class ReAdhesionEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(-10, 10, (6 * history,), float32)`` (7 per frame with ``ground_speed_sensor=True``), newest
-    frame first:
+    ``Box(-10, 10, (6 * history,), float32)`` (+1 per frame with ``ground_speed_sensor=True``, +3 with
+    ``privileged=True``), newest frame first; ``env.obs_names`` labels every entry:
 
     | Num | Observation | Normalised by | Source |
     |---|---|---|---|
@@ -69,6 +69,14 @@ class ReAdhesionEnv(gym.Env):
     | 4 | driver's traction demand [-] | fraction of the available torque min(T_max, P_max/omega) | known (driver) |
     | 5 | previous action [-] | - | known |
     | 6 | ground speed V [m/s] (only with ``ground_speed_sensor``) | 30 m/s | measured (noisy) |
+    | +0 | true creepage xi [-] (only with ``privileged``) | - | **privileged** (truth) |
+    | +1 | true creepage at the adhesion peak xi* [-] (only with ``privileged``) | - | **privileged** (truth) |
+    | +2 | true vehicle speed V [m/s] (only with ``privileged``) | 30 m/s | **privileged** (truth) |
+
+    The privileged entries (after the ground speed, if any) are the truth no real drive has: they exist
+    for ceiling controllers ("how much does the rail allow?") and ablations, never for a deployable
+    controller. They equal ``info["creepage"]``, ``info["peak_creepage"]`` and
+    ``info["vehicle_speed_mps"] / 30`` of the same step.
 
     With ``estimator="oracle"`` entries 0-3 are the *true* states (privileged information, for
     ablations only).
@@ -115,6 +123,7 @@ class ReAdhesionEnv(gym.Env):
     | flux_source | "estimator" | "estimator" (sensorless drive), "true" |
     | ground_speed_sensor | False | add a noisy ground-speed measurement (for creep controllers) |
     | ground_speed_noise | 0.05 | its standard deviation [m/s] |
+    | privileged | False | append the true creepage, peak creepage and vehicle speed (ceiling controllers only) |
     | history | 1 | number of stacked observation frames, 1-64 |
     | reward | RewardWeights() | a RewardWeights or a dict of its fields |
     | max_creepage | 1.0 | runaway-slip limit, or None |

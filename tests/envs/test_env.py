@@ -279,3 +279,33 @@ def test_demand_force_is_capped_by_the_drive_capability(speed):
         assert cap < 0.8 * float(drive.torque_available(w)) and info["demand_force_n"] < nameplate * dt.n_i / (2 * dt.r)
     else:
         assert info["demand_force_n"] == pytest.approx(nameplate * dt.n_i / (2 * dt.r), rel=1e-9)
+
+
+def test_privileged_observation_equals_the_truth_in_info():
+    """privileged=True appends the true creepage, peak creepage and vehicle speed (/30 m/s): exactly
+    info's truth of the same step; by default they are absent and the other entries are unchanged."""
+    from railgym.envs.core import PRIVILEGED_OBS, V_SCALE
+
+    plain = ReAdhesionEnv(scenario="dry_to_very_low")
+    priv = ReAdhesionEnv(scenario="dry_to_very_low", privileged=True)
+    assert not set(PRIVILEGED_OBS) & set(plain.obs_names)
+    assert priv.obs_names[-3:] == PRIVILEGED_OBS
+    assert priv.observation_space.shape[0] == plain.observation_space.shape[0] + 3
+    o_plain, _ = plain.reset(seed=3)
+    o_priv, _ = priv.reset(seed=3)
+    np.testing.assert_array_equal(o_priv[:-3], o_plain)
+    assert o_priv[-3] == 0.0 and o_priv[-2] > 0.0  # rolling at zero creepage; the peak of the first rail
+    ip = None
+    for k in range(150):  # through the dry -> very-low change: the creepage moves
+        a = np.array([0.9 if k < 120 else 0.2], dtype=np.float32)
+        o_plain, *_ = plain.step(a)
+        o_priv, _, _, _, ip = priv.step(a)
+        np.testing.assert_array_equal(o_priv[:-3], o_plain)
+        np.testing.assert_array_equal(
+            o_priv[-3:], np.array([ip["creepage"], ip["peak_creepage"], ip["vehicle_speed_mps"] / V_SCALE],
+                                  dtype=np.float32))
+    assert ip["creepage"] > 0.0
+    idx = [priv.obs_names.index(n) for n in PRIVILEGED_OBS]
+    assert idx == [6, 7, 8]
+    with pytest.raises(ValueError, match="privileged"):
+        ReAdhesionEnv(privileged="yes")
