@@ -139,6 +139,14 @@ class ResidualVecEnv(VecEnvWrapper):
         self._base_action = np.zeros((venv.num_envs, 1), dtype=np.float32)
         self._last_aug = None
 
+    def get_wrapper_state(self) -> dict:
+        """What this wrapper holds between steps (the base controller's per-env state, the last base action
+        and observation): saved in training checkpoints so that a resumed run continues the same episodes."""
+        return {"state": self._state, "base_action": self._base_action, "last_aug": self._last_aug}
+
+    def set_wrapper_state(self, state: dict) -> None:
+        self._state, self._base_action, self._last_aug = state["state"], state["base_action"], state["last_aug"]
+
     def reset(self):
         obs = self.venv.reset()
         start = np.ones(self.num_envs, dtype=bool)

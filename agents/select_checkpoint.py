@@ -1,8 +1,11 @@
 """Pick a train.py run's checkpoint on validation scenarios and export it as a policy prefix.
 
-    python -m agents.select_checkpoint logs/ppo/my_run --steps 300000 500000 700000 --out agents/policies/readhesion
+    python -m agents.select_checkpoint logs/ppo/my_run --out my_policy            # every checkpoint of the run
+    python -m agents.select_checkpoint logs/ppo/my_run --steps 300000 700000 --out my_policy
+    python -m agents.select_checkpoint logs/ppo/my_run --list                     # the checkpoints it has
 
-Each checkpoint (``checkpoints/rl_model_<steps>_steps.zip`` + its VecNormalize statistics) is evaluated by
+Each complete checkpoint (``checkpoints/step_<steps>/``: the model and its VecNormalize statistics,
+agents/checkpoints.py; ``--steps`` chooses some, default all) is evaluated by
 the benchmark (railgym.experiments.benchmark: traction, EKF, 10 ms, no early termination) on
 ``random:100000 .. 100000 + n - 1`` (default n = 24): scenarios of the *training* distribution, never the
 held-out ``random:N < 100000`` that the benchmark reports. The reference controller (default
@@ -25,7 +28,14 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from agents.checkpoints import checkpoint_path, list_checkpoints
+
 VALIDATION_FIRST = 100_000
+
+
+def available(run: Path) -> list[int]:
+    """The step counts of the run's complete checkpoints."""
+    return [s for s, _ in list_checkpoints(run)]
 
 
 def _scores(records: list[dict]) -> tuple[float, float]:
@@ -35,10 +45,10 @@ def _scores(records: list[dict]) -> tuple[float, float]:
 
 def export(run: Path, steps: int, prefix: Path) -> Path:
     """Copy checkpoint ``steps`` of ``run`` to ``prefix.zip``/``prefix_vecnormalize.pkl`` with its policy.json."""
-    ck = run / "checkpoints"
-    model, vn = ck / f"rl_model_{steps}_steps.zip", ck / f"rl_model_vecnormalize_{steps}_steps.pkl"
-    if not model.is_file():
-        raise SystemExit(f"no checkpoint {model}")
+    unit = checkpoint_path(run, steps)
+    model, vn = unit / "model.zip", unit / "vecnormalize.pkl"
+    if steps not in available(run):
+        raise SystemExit(f"{run}: no complete checkpoint at {steps} steps; available: {available(run) or 'none'}")
     prefix.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(model, prefix.with_suffix(".zip"))
     if vn.is_file():
@@ -56,14 +66,31 @@ def export(run: Path, steps: int, prefix: Path) -> Path:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", type=Path, help="a train.py run folder")
-    ap.add_argument("--steps", type=int, nargs="+", required=True, help="checkpoint step counts to compare")
-    ap.add_argument("--out", type=Path, required=True, help="export prefix of the chosen checkpoint")
+    ap.add_argument("--steps", type=int, nargs="+", default=None,
+                    help="checkpoint step counts to compare (default: every checkpoint of the run)")
+    ap.add_argument("--out", type=Path, default=None, help="export prefix of the chosen checkpoint")
+    ap.add_argument("--list", action="store_true", help="list the run's checkpoints and exit")
     ap.add_argument("--n-scenarios", type=int, default=24, help="validation scenarios random:100000..")
     ap.add_argument("--reference", default="sensorless_pi")
     ap.add_argument("--penalty", type=float, default=2.0)
     args = ap.parse_args(argv)
     if args.n_scenarios < 1:
-        ap.error("--n-scenarios must be >= 1")
+        ap.error(f"--n-scenarios must be >= 1, got {args.n_scenarios}")
+    if not (args.run / "config.yml").is_file():
+        ap.error(f"run: {args.run} is not a train.py run folder (no config.yml)")
+    have = available(args.run)
+    if args.list:
+        print("\n".join(str(s) for s in have) if have else f"{args.run}: no complete checkpoint")
+        return 0
+    if args.out is None:
+        ap.error("--out is required (the export prefix of the chosen checkpoint)")
+    if not have:
+        ap.error(f"run: {args.run} has no complete checkpoint")
+    chosen = have if args.steps is None else list(dict.fromkeys(args.steps))
+    missing = [s for s in chosen if s not in have]
+    if missing:
+        ap.error(f"--steps: no checkpoint at {', '.join(map(str, missing))} in {args.run}; "
+                 f"available: {' '.join(map(str, have))}")
     from railgym.experiments import benchmark
 
     scenarios = [f"random:{VALIDATION_FIRST + k}" for k in range(args.n_scenarios)]
@@ -73,7 +100,7 @@ def main(argv=None) -> int:
         ref_u, ref_p = _scores(ref)
         print(f"{args.reference}: utilisation {ref_u:.4f}, past the peak {100 * ref_p:.2f} %", flush=True)
         scores = {}
-        for steps in args.steps:
+        for steps in chosen:
             prefix = export(args.run, steps, tmp / f"ck_{steps}")
             recs = benchmark.run(["rl"], scenarios, [0], out=tmp / f"val_{steps}", progress=False,
                                  policy=prefix)["records"]

@@ -1,9 +1,13 @@
-# PPO hyperparameters, keyed by env id (rl-baselines3-zoo style). Values are YAML, never eval'd.
-# The shipped policy (agents/policies/readhesion.*) is this configuration, seed 6, its 700k-step checkpoint
-# chosen by agents/select_checkpoint.py on random:100000-100023. It is a residual on the sensorless PI
-# (agents/residual.py): a from-scratch policy over the full +-3.6 kN m action range explores by slipping the
-# wheel (on very-low rail the usable torque is 4 % of the range); drop the `residual` entry to train one.
-railgym/ReAdhesion-v0:
+# PPO hyperparameters, keyed by ``<env id>:<recipe>`` (rl-baselines3-zoo style, one entry per recipe;
+# values are YAML, never eval'd). train.py --recipe chooses the entry (default: the first, ``residual``).
+#
+# residual: the shipped policy (agents/policies/readhesion.*) is this configuration, seed 6, its 700k-step
+# checkpoint chosen by agents/select_checkpoint.py on random:100000-100023. It is a residual on the
+# sensorless PI (agents/residual.py).
+# plain: the same PPO without a base controller (the network's output is the torque command). Over the
+# full +-3.6 kN m action range it explores by slipping the wheel (on very-low rail the usable torque is
+# 4 % of the range): a recipe to start from, not a tuned one.
+railgym/ReAdhesion-v0:residual: &ppo
   env_kwargs:
     preset: traction
     scenario: random
@@ -33,6 +37,10 @@ railgym/ReAdhesion-v0:
   clip_range: 0.2
   n_epochs: 5
   max_grad_norm: 0.5
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -2.0
+    activation_fn: tanh
   residual:
     base: sensorless_pi
     scale: 0.25
@@ -41,7 +49,7 @@ railgym/ReAdhesion-v0:
     # and mode. A range of 1.0 (s* in [0.3, 1.2]) with scale 0.5 drifted past the peak.
     target_range: 0.5
     features: true
-  policy_kwargs:
-    net_arch: [64, 64]
-    log_std_init: -2.0
-    activation_fn: tanh
+
+railgym/ReAdhesion-v0:plain:
+  <<: *ppo
+  residual: null
