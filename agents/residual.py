@@ -20,15 +20,26 @@ to ``s*_0`` at each episode start), so the policy can choose how close to the ad
 operates. ``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its slope
 estimate and mode) to the policy's observation. ``ResidualVecEnv`` wraps an SB3 ``VecEnv`` for training
 (train.py's ``residual`` hyperparameter); ``ResidualPolicy`` is the same composition behind the predictor
-protocol for evaluation.
+protocol for evaluation. ``ResidualWrapper`` (a ``gymnasium.Wrapper``) and ``ResidualVectorWrapper`` (a
+``gymnasium.vector.VectorWrapper``, next-step autoreset) give the same task to any Gymnasium learner
+(CleanRL, TorchRL, RLlib):
+
+    env = ResidualWrapper(gym.make("railgym/ReAdhesion-v0", scenario="random"),
+                          {"base": "sensorless_pi", "scale": 0.25, "target_range": 0.5, "features": True})
+
+The applied action and the base's action of each step are in ``info["applied_action"]`` and
+``info["base_action"]``.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorWrapper
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 RESIDUAL_KEYS = ("base", "scale", "target_range", "features")
@@ -122,6 +133,96 @@ class _Composition:
                                                         episode_start=np.ones(n_env, dtype=bool))[1]).shape[1])
 
 
+def _augmented_space(obs_space: spaces.Box, extra: int) -> spaces.Box:
+    low = np.concatenate([obs_space.low.reshape(-1), [-1.0], np.full(extra, -np.inf)]).astype(np.float32)
+    high = np.concatenate([obs_space.high.reshape(-1), [1.0], np.full(extra, np.inf)]).astype(np.float32)
+    return spaces.Box(low, high, dtype=np.float32)
+
+
+def _spec_and_base(env, spec, base):
+    """(spec, base): ``spec`` a ResidualSpec, a dict or a scale; ``base`` built from the registry if None."""
+    if isinstance(spec, dict):
+        spec = ResidualSpec.from_dict(spec)
+    if base is None:
+        if not isinstance(spec, ResidualSpec):
+            raise TypeError("residual: give a ResidualSpec (or a dict) naming the base, or the base itself")
+        from agents.registry import make_controller
+
+        base = make_controller(spec.base, env)
+    return as_spec(base, spec), base
+
+
+class ResidualWrapper(gym.Wrapper):
+    """Gymnasium wrapper: the agent's action is the residual on ``base``'s action (+ its set-point).
+
+    ``ResidualWrapper(env, spec, base=None)``: ``spec`` a :class:`ResidualSpec`, its dict (train.py's
+    ``residual`` hyperparameter) or a torque-residual scale; ``base`` defaults to the registry's
+    controller ``spec.base`` built for ``env``. Step for step the same task as :class:`ResidualVecEnv`.
+    """
+
+    def __init__(self, env: gym.Env, spec: ResidualSpec | dict | float, base=None):
+        super().__init__(env)
+        spec, base = _spec_and_base(env, spec, base)
+        self.comp = _Composition(base, spec)
+        self.base, self.residual_spec = base, spec
+        self.observation_space = _augmented_space(env.observation_space, self.comp.extra_dims(1))
+        self.action_space = spaces.Box(-1.0, 1.0, (spec.action_dim,), np.float32)
+        self._state = None
+        self._base_action = np.zeros((1, 1), dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._base_action, self._state, aug = self.comp.observe(np.asarray(obs)[None], None, np.array([True]))
+        return aug[0], info
+
+    def step(self, action):
+        applied = self.comp.act(self._base_action, np.asarray(action, dtype=np.float64)[None], self._state)
+        obs, reward, terminated, truncated, info = self.env.step(applied[0])
+        info = dict(info)
+        info["base_action"], info["applied_action"] = self._base_action[0].copy(), applied[0].copy()
+        self._base_action, self._state, aug = self.comp.observe(np.asarray(obs)[None], self._state,
+                                                                np.array([False]))
+        return aug[0], reward, terminated, truncated, info
+
+
+class ResidualVectorWrapper(VectorWrapper):
+    """Gymnasium vector wrapper of the same composition (vector envs with next-step autoreset, the
+    Gymnasium default and railgym's): a sub-env that the step resets starts its base controller afresh."""
+
+    def __init__(self, env, spec: ResidualSpec | dict | float, base=None):
+        super().__init__(env)
+        mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        if mode != AutoresetMode.NEXT_STEP:
+            raise ValueError(f"ResidualVectorWrapper needs autoreset_mode NEXT_STEP, got {mode}")
+        spec, base = _spec_and_base(env, spec, base)
+        self.comp = _Composition(base, spec)
+        self.base, self.residual_spec = base, spec
+        extra = self.comp.extra_dims(self.num_envs)
+        self.single_observation_space = _augmented_space(env.single_observation_space, extra)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (spec.action_dim,), np.float32)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
+        self._state = None
+        self._base_action = np.zeros((self.num_envs, 1), dtype=np.float32)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        start = np.ones(self.num_envs, dtype=bool)
+        self._base_action, self._state, aug = self.comp.observe(np.asarray(obs), None, start)
+        self._autoreset[:] = False
+        return aug, info
+
+    def step(self, actions):
+        applied = self.comp.act(self._base_action, np.asarray(actions, dtype=np.float64), self._state)
+        obs, reward, terminated, truncated, info = self.env.step(applied)
+        # Next-step autoreset: the sub-envs done at the previous step returned their new episode's first obs.
+        start = self._autoreset.copy()
+        self._base_action, self._state, aug = self.comp.observe(np.asarray(obs), self._state, start)
+        self._autoreset = np.asarray(terminated) | np.asarray(truncated)
+        return aug, reward, terminated, truncated, info
+
+
 class ResidualVecEnv(VecEnvWrapper):
     """SB3 ``VecEnv`` wrapper: the agent's action is the residual on ``base``'s action (+ its set-point)."""
 
@@ -129,29 +230,23 @@ class ResidualVecEnv(VecEnvWrapper):
         spec = as_spec(base, spec)
         self.comp = _Composition(base, spec)
         self.base, self.scale = base, spec.scale
-        obs_space = venv.observation_space
-        extra = self.comp.extra_dims(1)
-        low = np.concatenate([obs_space.low, [-1.0], np.full(extra, -np.inf)]).astype(np.float32)
-        high = np.concatenate([obs_space.high, [1.0], np.full(extra, np.inf)]).astype(np.float32)
-        super().__init__(venv, observation_space=spaces.Box(low, high, dtype=np.float32),
+        super().__init__(venv, observation_space=_augmented_space(venv.observation_space, self.comp.extra_dims(1)),
                          action_space=spaces.Box(-1.0, 1.0, (spec.action_dim,), np.float32))
         self._state = None
         self._base_action = np.zeros((venv.num_envs, 1), dtype=np.float32)
-        self._last_aug = None
 
     def get_wrapper_state(self) -> dict:
-        """What this wrapper holds between steps (the base controller's per-env state, the last base action
-        and observation): saved in training checkpoints so that a resumed run continues the same episodes."""
-        return {"state": self._state, "base_action": self._base_action, "last_aug": self._last_aug}
+        """What this wrapper holds between steps (the base controller's per-env state and last action):
+        saved in training checkpoints so that a resumed run continues the same episodes."""
+        return {"state": self._state, "base_action": self._base_action}
 
     def set_wrapper_state(self, state: dict) -> None:
-        self._state, self._base_action, self._last_aug = state["state"], state["base_action"], state["last_aug"]
+        self._state, self._base_action = state["state"], state["base_action"]
 
     def reset(self):
         obs = self.venv.reset()
         start = np.ones(self.num_envs, dtype=bool)
         self._base_action, self._state, aug = self.comp.observe(obs, None, start)
-        self._last_aug = aug
         return aug
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -159,15 +254,18 @@ class ResidualVecEnv(VecEnvWrapper):
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
-        last = self._last_aug
-        n_base = self.venv.observation_space.shape[0]
-        for i in np.flatnonzero(dones):
-            if "terminal_observation" in infos[i]:
-                term = infos[i]["terminal_observation"][None]
-                infos[i]["terminal_observation"] = np.concatenate([term, last[i:i + 1, n_base:]], axis=1)[0]
+        ended = [i for i in np.flatnonzero(dones) if "terminal_observation" in infos[i]]
+        if ended:
+            # The terminal observation as the policy would have seen it: the base's action and features on it
+            # (from a copy of the base's state: the envs that continue are not stepped twice).
+            term_obs = np.array(obs, copy=True)
+            for i in ended:
+                term_obs[i] = infos[i]["terminal_observation"]
+            _, _, term_aug = self.comp.observe(term_obs, copy.deepcopy(self._state), np.zeros(self.num_envs, bool))
+            for i in ended:
+                infos[i]["terminal_observation"] = term_aug[i]
         # After an autoreset obs is the new episode's first observation: restart the base controller there.
         self._base_action, self._state, aug = self.comp.observe(obs, self._state, dones)
-        self._last_aug = aug
         return aug, rewards, dones, infos
 
 

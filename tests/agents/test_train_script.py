@@ -1,12 +1,17 @@
-"""train.py end to end through a subprocess: a tiny PPO run into tmp_path, then --resume, then the checkpoint
-selection (agents/select_checkpoint.py)."""
+"""train.py end to end through subprocesses: a tiny PPO run into tmp_path, --resume (refusals, "already
+complete", continuing to a larger budget), the plain recipe, and the checkpoint selection
+(agents/select_checkpoint.py)."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
+
+from agents.training import build_parser, load_hyperparams, rollout_size, round_timesteps
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -19,52 +24,96 @@ def run(args, cwd):
 def test_train_and_resume(tmp_path):
     run_dir = tmp_path / "run"
     common = ["--no-progress", "--eval-freq", "256", "--eval-episodes", "1", "--save-freq", "256"]
-    p = run(["--algo", "ppo", "--n-timesteps", "512", "--n-envs", "2", "--run-dir", str(run_dir), "--seed", "1",
+    p = run(["--algo", "ppo", "--n-timesteps", "500", "--n-envs", "2", "--run-dir", str(run_dir), "--seed", "1",
              "--hyperparams", "n_steps:128", "batch_size:64", "n_epochs:1", "learning_rate:lin_3e-4",
              "--env-kwargs", "scenario:dry", *common], tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
-    for f in ("config.yml", "args.yml", "command.txt", "final_model.zip", "vecnormalize.pkl", "best_model.zip"):
+    # 500 steps round up to two rollouts of 128 x 2, and the run says so
+    assert "rounded up to whole rollouts of 256 steps" in p.stdout and "after 512 steps" in p.stdout
+    evals = [line for line in p.stdout.splitlines() if line.startswith("eval at ")]
+    assert len(evals) == 2 and "utilisation" in evals[0] and "past the peak" in evals[0]
+    for f in ("config.yml", "args.yml", "command.txt", "final_model.zip", "vecnormalize.pkl", "best_model.zip",
+              "evaluations.npz", "status.json", "policy.json"):
         assert (run_dir / f).is_file(), f
     cfg = yaml.safe_load((run_dir / "config.yml").read_text())
-    assert cfg["algo"] == "ppo" and cfg["hyperparams"]["env_kwargs"]["scenario"] == "dry"
-    assert sorted(p.name for p in (run_dir / "checkpoints").glob("rl_model_*_steps.zip"))
-    p = run(["--resume", str(run_dir), "--n-timesteps", "1024", *common], tmp_path)
+    assert cfg["algo"] == "ppo" and cfg["recipe"] == "residual" and cfg["n_timesteps"] == 512
+    assert cfg["hyperparams"]["env_kwargs"]["scenario"] == "dry" and cfg["n_timesteps_requested"] == 500
+    final = (run_dir / "final_model.zip").read_bytes()
+    # A finished run is complete for its own budget; contradicting options are refused and change nothing.
+    p = run(["--resume", str(run_dir)], tmp_path)
+    assert p.returncode == 0 and "already complete (512 steps)" in p.stdout
+    for bad in (["--seed", "2"], ["--n-envs", "4"], ["--env-kwargs", "scenario:wet"], ["--hyperparams", "n_steps:64"]):
+        p = run(["--resume", str(run_dir), "--n-timesteps", "1024", *bad], tmp_path)
+        assert p.returncode != 0 and "contradict" in p.stderr and bad[0] in p.stderr, p.stderr[-2000:]
+    p = run(["--resume", str(run_dir), "--n-timesteps", "256"], tmp_path)
+    assert p.returncode != 0 and "never shortened" in p.stderr
+    assert (run_dir / "final_model.zip").read_bytes() == final
+    # ... and a larger budget continues it, with the evaluations so far kept.
+    p = run(["--resume", str(run_dir), "--n-timesteps", "1024", "--seed", "1"], tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
-    assert "resuming" in p.stdout and "after 1024 steps" in p.stdout
-    assert (run_dir / "checkpoints" / "rl_model_1024_steps.zip").is_file()
-    # checkpoint selection on a validation scenario, exported as a policy prefix that evaluate.py loads
+    assert "resuming" in p.stdout and "at 512 steps" in p.stdout and "after 1024 steps" in p.stdout
+    ev = np.load(run_dir / "evaluations.npz")
+    assert list(ev["timesteps"]) == [256, 512, 768, 1024] and ev["utilisation"].shape == (4, 1)
+    # checkpoint selection on a validation scenario (default: every checkpoint), exported as a policy prefix
+    sel = [sys.executable, "-m", "agents.select_checkpoint", str(run_dir)]
+    p = subprocess.run([*sel, "--list"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0 and p.stdout.split() == ["256", "512", "768", "1024"]
+    p = subprocess.run([*sel, "--steps", "300", "--out", str(tmp_path / "x")], cwd=ROOT, capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 2 and "no checkpoint at 300" in p.stderr and "available: 256 512 768 1024" in p.stderr
     out = tmp_path / "chosen" / "policy"
-    p = subprocess.run([sys.executable, "-m", "agents.select_checkpoint", str(run_dir), "--steps", "512", "1024",
-                        "--n-scenarios", "1", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
+    p = subprocess.run([*sel, "--n-scenarios", "1", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
                        timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
-    import json
-
     meta = json.loads(out.with_suffix(".json").read_text())
     sel = meta["selection"]
-    assert sel["chosen"] in (512, 1024) and set(sel["checkpoints"]) == {"512", "1024"}
+    assert sel["chosen"] in (256, 512, 768, 1024) and set(sel["checkpoints"]) == {"256", "512", "768", "1024"}
     assert sel["scenarios"] == "random:100000 .. random:100000"
     assert meta["trained_with"]["steps"] == sel["chosen"] and meta["residual"]["base"] == "sensorless_pi"
     assert out.with_suffix(".zip").is_file() and (out.parent / "policy_vecnormalize.pkl").is_file()
 
 
-def test_policy_loads_and_predicts(tmp_path):
+def test_plain_recipe_trains_without_a_base_and_the_policy_loads(tmp_path):
     run_dir = tmp_path / "run"
-    p = run(["--algo", "ppo", "--n-timesteps", "256", "--n-envs", "2", "--run-dir", str(run_dir), "--no-progress",
-             "--eval-freq", "0", "--hyperparams", "n_steps:128", "batch_size:64", "n_epochs:1"], tmp_path)
+    p = run(["--recipe", "plain", "--n-timesteps", "256", "--n-envs", "2", "--run-dir", str(run_dir),
+             "--no-progress", "--eval-freq", "0", "--hyperparams", "n_steps:128", "batch_size:64", "n_epochs:1"],
+            tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
-    import json
-
     from agents.registry import env_kwargs_for, make_controller
-    from agents.residual import ResidualPolicy
+    from agents.rl import SB3Policy
     from railgym.envs.readhesion import ReAdhesionEnv
     from railgym.evaluation import run_episode
 
     meta = json.loads((run_dir / "policy.json").read_text())
-    assert meta["algo"] == "ppo" and meta["residual"]["base"] == "sensorless_pi"  # hyperparams/ppo.yml
+    assert meta["algo"] == "ppo" and meta["residual"] is None
     env = ReAdhesionEnv(scenario="dry", **env_kwargs_for("rl", run_dir))
     pol = make_controller("rl", env, policy=run_dir)
-    assert isinstance(pol, ResidualPolicy)
+    assert isinstance(pol, SB3Policy)
     ep = run_episode(pol, env, seed=0, max_steps=50)
     assert ep.trace["torque_cmd_nm"].size == 50
     assert np.all(np.abs(ep.trace["torque_cmd_nm"]) <= env.core.t_max)
+
+
+def test_recipes_rounding_and_bad_options():
+    r, hp = load_hyperparams("ppo", "railgym/ReAdhesion-v0", None, {})
+    assert r == "residual" and hp["residual"]["base"] == "sensorless_pi"
+    r, hp = load_hyperparams("ppo", "railgym/ReAdhesion-v0", "plain", {})
+    assert r == "plain" and "residual" not in hp and hp["n_steps"] == 1024
+    with pytest.raises(SystemExit, match="--recipe must be one of residual, plain"):
+        load_hyperparams("ppo", "railgym/ReAdhesion-v0", "fancy", {})
+    assert rollout_size("ppo", {"n_steps": 1024}, 8) == 8192
+    assert rollout_size("sac", {"train_freq": [4, "step"]}, 2) == 8
+    assert round_timesteps(50_000, 8192) == 57_344 and round_timesteps(57_344, 8192) == 57_344
+    with pytest.raises(SystemExit, match="n-timesteps"):
+        round_timesteps(-1, 8)
+    help_text = " ".join(build_parser().format_help().split())
+    assert "rounded up to whole rollouts" in help_text and "--torch-threads" in help_text
+
+
+def test_contrib_algorithm_without_the_package_names_it(tmp_path):
+    import importlib.util
+
+    if importlib.util.find_spec("sb3_contrib") is not None:
+        pytest.skip("sb3-contrib is installed")
+    p = run(["--algo", "tqc", "--n-timesteps", "64"], tmp_path)
+    assert p.returncode == 2 and "sb3-contrib" in p.stderr and "installed: ppo, sac, td3" in p.stderr

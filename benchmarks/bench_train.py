@@ -1,0 +1,82 @@
+"""End-to-end training throughput: PPO on railgym with the shipped configuration (env + learner).
+
+    python benchmarks/bench_train.py                     # writes benchmarks/results/train.json
+    python benchmarks/bench_train.py --rollouts 4 --torch-threads 2
+
+Trains the shipped recipe (agents/hyperparams/ppo.yml, ``residual``: 8 envs, rollouts of 1024 x 8 steps,
+5 epochs of minibatches of 256, the sensorless PI as base) for ``--rollouts`` rollouts after one warm-up
+rollout (numba kernels and torch warm), and reports env steps per wall second including the policy
+updates: once as it is ("quiet"), and once with another process spinning on a CPU core ("loaded"; a
+Python busy loop, as a second training job or a test run would). Wall-clock figures depend on the
+machine and on whatever else runs on it: the json records the CPU count with the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def measure(rollouts: int, torch_threads: int, tmp: Path, tag: str) -> dict:
+    from agents import training
+
+    rollout = 1024 * 8
+    args = training.build_parser().parse_args([
+        "--run-dir", str(tmp / tag), "--n-timesteps", str(rollout * (rollouts + 1)), "--eval-freq", "0",
+        "--save-freq", str(10 * rollout * (rollouts + 1)), "--no-progress", "--torch-threads", str(torch_threads)])
+    exp = training.setup(args)
+    warm = rollout
+    model = exp.model
+    model.learn(total_timesteps=warm, progress_bar=False, reset_num_timesteps=True)  # warm-up rollout + update
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    model.learn(total_timesteps=rollout * rollouts, progress_bar=False, reset_num_timesteps=False)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    steps = rollout * rollouts
+    return {"env_steps": steps, "wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
+            "steps_per_s": round(steps / wall, 1)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rollouts", type=int, default=2, help="timed rollouts of 8192 env steps (after a warm-up one)")
+    ap.add_argument("--torch-threads", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "train.json")
+    args = ap.parse_args(argv)
+    if args.rollouts < 1:
+        ap.error(f"--rollouts must be >= 1, got {args.rollouts}")
+    if args.torch_threads < 1:
+        ap.error(f"--torch-threads must be >= 1, got {args.torch_threads}")
+    with tempfile.TemporaryDirectory() as tmp:
+        quiet = measure(args.rollouts, args.torch_threads, Path(tmp), "quiet")
+        print(f"quiet:  {quiet['steps_per_s']:.0f} env steps/s ({quiet['env_steps']} steps in {quiet['wall_s']:.1f} s)",
+              flush=True)
+        busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        try:
+            loaded = measure(args.rollouts, args.torch_threads, Path(tmp), "loaded")
+        finally:
+            busy.kill()
+            busy.wait()
+        print(f"loaded: {loaded['steps_per_s']:.0f} env steps/s ({loaded['env_steps']} steps in "
+              f"{loaded['wall_s']:.1f} s), quiet / loaded = {quiet['steps_per_s'] / loaded['steps_per_s']:.2f}")
+    result = {"what": "PPO, shipped residual recipe (8 envs, n_steps 1024, 5 epochs, batch 256), env + learner",
+              "torch_threads": args.torch_threads, "cpus": os.cpu_count(), "quiet": quiet, "loaded": loaded,
+              "quiet_over_loaded": round(quiet["steps_per_s"] / loaded["steps_per_s"], 2),
+              "command": "python benchmarks/bench_train.py " + " ".join(argv if argv is not None else sys.argv[1:])}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

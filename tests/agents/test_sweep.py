@@ -1,0 +1,91 @@
+"""The seeds runner: seeds in parallel train the same models as the same seeds one by one (locally and,
+where Ray is installed, on Ray Tune); the Optuna search (where optuna is installed) keeps its study."""
+
+import importlib.util
+import io
+import json
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+import torch
+
+from agents.sweep import strip_options
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ["--recipe", "plain", "--n-envs", "1", "--n-timesteps", "128", "--hyperparams", "n_steps:64", "batch_size:32",
+        "n_epochs:1", "--env-kwargs", "scenario:dry", "--eval-freq", "0", "--save-freq", "64", "--no-progress"]
+
+
+def run(args, cwd):
+    return subprocess.run([sys.executable, str(ROOT / "train.py"), *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=900)
+
+
+def _params(path: Path) -> dict:
+    with zipfile.ZipFile(path) as z:
+        return torch.load(io.BytesIO(z.read("policy.pth")), weights_only=True)
+
+
+def _final(sweep: Path, seed: int) -> Path:
+    return sweep / f"seed_{seed}" / "final_model.zip"
+
+
+def _same(a: Path, b: Path) -> bool:
+    pa, pb = _params(a), _params(b)
+    return pa.keys() == pb.keys() and all(torch.equal(pa[k], pb[k]) for k in pa)
+
+
+def test_strip_options_removes_the_sweeps_own():
+    argv = ["--seeds", "0", "1", "2", "--jobs=2", "--algo", "ppo", "--run-dir", "x", "--hyperparams", "a:1"]
+    assert strip_options(argv) == ["--algo", "ppo", "--hyperparams", "a:1"]
+
+
+@pytest.mark.slow
+def test_parallel_seeds_equal_sequential_seeds(tmp_path):
+    p = run(["--seeds", "1", "2", "--jobs", "2", "--run-dir", str(tmp_path / "par"), *TINY], tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "seed 1: ok" in p.stdout and "seed 2: ok" in p.stdout
+    p = run(["--seeds", "1", "2", "--jobs", "1", "--run-dir", str(tmp_path / "seq"), *TINY], tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    for s in (1, 2):
+        assert _same(_final(tmp_path / "par", s), _final(tmp_path / "seq", s))
+    assert not _same(_final(tmp_path / "par", 1), _final(tmp_path / "par", 2))
+    summary = json.loads((tmp_path / "par" / "sweep.json").read_text())
+    assert {k: v["returncode"] for k, v in summary["seeds"].items()} == {"1": 0, "2": 0}
+    # The same sweep again: every seed is complete, nothing is retrained.
+    before = (tmp_path / "seq" / "seed_1" / "final_model.zip").read_bytes()
+    p = run(["--seeds", "1", "2", "--run-dir", str(tmp_path / "seq"), *TINY], tmp_path)
+    assert p.returncode == 0 and p.stdout.count("already complete") == 2, p.stdout + p.stderr[-2000:]
+    assert (tmp_path / "seq" / "seed_1" / "final_model.zip").read_bytes() == before
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (railgym[distributed])")
+def test_ray_seeds_equal_local_seeds(tmp_path):
+    p = run(["--seeds", "1", "2", "--backend", "ray", "--jobs", "2", "--run-dir", str(tmp_path / "ray"), *TINY],
+            tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    p = run(["--seeds", "1", "2", "--run-dir", str(tmp_path / "loc"), *TINY], tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    for s in (1, 2):
+        assert _same(_final(tmp_path / "ray", s), _final(tmp_path / "loc", s))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(importlib.util.find_spec("optuna") is None, reason="optuna is not installed")
+def test_optuna_search_keeps_its_study(tmp_path):
+    import optuna
+
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    tiny = [a if a != "0" else "64" for a in TINY]  # evaluate once (the trials' score)
+    p = run(["--optimize", "2", "--storage", storage, "--run-dir", str(tmp_path / "opt"), "--eval-episodes", "1",
+             *tiny], tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    study = optuna.load_study(study_name="opt", storage=storage)
+    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(done) == 2 and all("utilisation" in t.user_attrs for t in done)
+    assert {"learning_rate", "n_epochs", "gae_lambda", "clip_range"} <= set(done[0].params)
+    assert "best trial" in p.stdout
