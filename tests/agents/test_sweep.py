@@ -1,7 +1,7 @@
 """The seeds runner: seeds in parallel train the same models as the same seeds one by one (locally and,
 where Ray is installed, on Ray Tune); the Optuna search (where optuna is installed) keeps its study."""
 
-import importlib.util
+import importlib
 import io
 import json
 import subprocess
@@ -17,6 +17,14 @@ from agents.sweep import strip_options
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["--recipe", "plain", "--n-envs", "1", "--n-timesteps", "128", "--hyperparams", "n_steps:64", "batch_size:32",
         "n_epochs:1", "--env-kwargs", "scenario:dry", "--eval-freq", "0", "--save-freq", "64", "--no-progress"]
+
+
+def _has(module: str) -> bool:
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        return False
+    return True
 
 
 def run(args, cwd):
@@ -63,7 +71,7 @@ def test_parallel_seeds_equal_sequential_seeds(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (railgym[distributed])")
+@pytest.mark.skipif(not _has("ray.tune"), reason="Ray Tune is not installed (railgym[distributed])")
 def test_ray_seeds_equal_local_seeds(tmp_path):
     p = run(["--seeds", "1", "2", "--backend", "ray", "--jobs", "2", "--run-dir", str(tmp_path / "ray"), *TINY],
             tmp_path)
@@ -75,7 +83,7 @@ def test_ray_seeds_equal_local_seeds(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(importlib.util.find_spec("optuna") is None, reason="optuna is not installed")
+@pytest.mark.skipif(not _has("optuna"), reason="optuna is not installed (railgym[optimize])")
 def test_optuna_search_keeps_its_study(tmp_path):
     import optuna
 

@@ -38,6 +38,12 @@ def test_train_and_resume(tmp_path):
     cfg = yaml.safe_load((run_dir / "config.yml").read_text())
     assert cfg["algo"] == "ppo" and cfg["recipe"] == "residual" and cfg["n_timesteps"] == 512
     assert cfg["hyperparams"]["env_kwargs"]["scenario"] == "dry" and cfg["n_timesteps_requested"] == 500
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tb = EventAccumulator(str(next((run_dir / "tb").glob("run_*")))).Reload()
+    tags = set(tb.Tags()["scalars"])
+    assert {"eval/utilisation", "eval/time_past_peak_frac", "eval/mean_reward"} <= tags, tags
+    assert [e.step for e in tb.Scalars("eval/utilisation")] == [256, 512]
     final = (run_dir / "final_model.zip").read_bytes()
     # A finished run is complete for its own budget; contradicting options are refused and change nothing.
     p = run(["--resume", str(run_dir)], tmp_path)

@@ -1,0 +1,38 @@
+"""Training episodes carry the benchmark's metrics in their final step's info (EpisodeMetrics under
+VecMonitor), computed as railgym.evaluation computes them."""
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecMonitor
+
+from agents.monitoring import EPISODE_METRICS, EpisodeMetrics
+from railgym.envs.readhesion import ReAdhesionEnv
+from railgym.envs.sb3_vec import RailVecEnv
+from railgym.evaluation import TRACE_KEYS, episode_metrics
+
+
+def test_episode_metrics_match_the_benchmarks_over_the_episode():
+    kw = {"scenario": "random", "max_creepage": None}
+    venv = VecMonitor(EpisodeMetrics(RailVecEnv(1, **kw)), info_keywords=EPISODE_METRICS)
+    venv.seed(3)
+    venv.reset()
+    env = ReAdhesionEnv(**kw)
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    trace = {k: [] for k in TRACE_KEYS}
+    for _ in range(20_000):
+        a = rng.uniform(0.0, 0.6, size=(1, 1)).astype(np.float32)
+        _, _, done, infos = venv.step(a)
+        _, _, term, trunc, info = env.step(a[0])
+        for k in TRACE_KEYS:
+            trace[k].append(info[k])
+        if done[0]:
+            break
+    assert done[0] and (term or trunc)
+    # The wrapper sees every step's truth but the last (the VecEnv's autoreset overwrites it).
+    ref = episode_metrics({k: np.asarray(v[:-1], dtype=float) for k, v in trace.items()}, env.core.dt)
+    ep = infos[0]["episode"]
+    assert np.isclose(ep["utilisation"], ref["utilisation"], rtol=1e-12)
+    assert np.isclose(ep["time_past_peak_frac"], ref["time_past_peak_frac"], rtol=1e-12, atol=1e-15)
+    assert 0.0 < ep["utilisation"] <= 1.05 and ep["l"] == len(trace["time_s"])
+    full = episode_metrics({k: np.asarray(v, dtype=float) for k, v in trace.items()}, env.core.dt)
+    assert abs(ep["utilisation"] - full["utilisation"]) < 2e-3  # one step of a whole episode
