@@ -21,6 +21,7 @@ def run(args, cwd):
                           text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_train_and_resume(tmp_path):
     run_dir = tmp_path / "run"
     common = ["--no-progress", "--eval-freq", "256", "--eval-episodes", "1", "--save-freq", "256"]
