@@ -2,30 +2,88 @@
 
 Every parameter dataclass of railgym validates itself in ``__post_init__`` with these, so that a bad value
 fails at construction, naming the field and the allowed range, never deep inside a compiled kernel.
+
+Types are checked the same way everywhere: a number is a Python or numpy integer or float (never a bool,
+never a string: ``"3"`` is not silently read as 3), a flag is a Python or numpy bool, a choice is matched
+by type and value. Messages show user values through :func:`short_repr`, which bounds their length
+whatever the value (a huge string, a deeply nested list, an integer with a million digits).
 """
 
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import fields
 from typing import Any
 
+import numpy as np
+
+REAL_TYPES = (int, float, np.integer, np.floating)
+BOOL_TYPES = (bool, np.bool_)
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel = 3
+_REPR.maxstring = 60
+_REPR.maxother = 60
+_REPR.maxlong = 40
+for _attr in ("maxlist", "maxtuple", "maxdict", "maxset", "maxfrozenset", "maxdeque", "maxarray"):
+    setattr(_REPR, _attr, 6)
+_REPR_LIMIT = 200
+
+
+def short_repr(value: Any, limit: int = _REPR_LIMIT) -> str:
+    """``repr(value)`` cut to at most ``limit`` characters; never expands large or nested values in full."""
+    try:
+        if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 128:
+            text = f"<int of {value.bit_length()} bits>"
+        else:
+            text = _REPR.repr(value)
+    except Exception:  # a value whose repr fails must not hide the real error
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def short_text(text: str, limit: int = 300) -> str:
+    """``text`` cut to at most ``limit`` characters (for file names and parser messages)."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def is_real(value: Any) -> bool:
+    """True for Python and numpy integers and floats; False for bools, strings and everything else."""
+    return isinstance(value, REAL_TYPES) and not isinstance(value, BOOL_TYPES)
+
+
+def _kind(value: Any) -> str:
+    return type(value).__name__
+
+
+def label(owner: str, name: str) -> str:
+    """``owner.name`` for a class-like owner (``"MotorParams"``), ``owner: name`` for a phrase
+    (``"scenario file line.yaml"``)."""
+    return f"{owner}: {name}" if " " in owner else f"{owner}.{name}"
+
 
 def check_finite(owner: str, name: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} must be a finite number, got {value!r}")
+    ok = is_real(value)
+    if ok:
+        try:
+            ok = math.isfinite(float(value))
+        except OverflowError:  # an int beyond the float range
+            ok = False
+    if not ok:
+        raise ValueError(f"{label(owner, name)} must be a finite number, got {short_repr(value)} ({_kind(value)})")
 
 
 def check_positive(owner: str, name: str, value: float) -> None:
     check_finite(owner, name, value)
     if value <= 0.0:
-        raise ValueError(f"{owner}.{name} must be > 0, got {value!r}")
+        raise ValueError(f"{label(owner, name)} must be > 0, got {short_repr(value)}")
 
 
 def check_nonnegative(owner: str, name: str, value: float) -> None:
     check_finite(owner, name, value)
     if value < 0.0:
-        raise ValueError(f"{owner}.{name} must be >= 0, got {value!r}")
+        raise ValueError(f"{label(owner, name)} must be >= 0, got {short_repr(value)}")
 
 
 def check_range(owner: str, name: str, value: float, lo: float, hi: float,
@@ -36,12 +94,46 @@ def check_range(owner: str, name: str, value: float, lo: float, hi: float,
     if bad_lo or bad_hi:
         lb = "(" if lo_open else "["
         rb = ")" if hi_open else "]"
-        raise ValueError(f"{owner}.{name} must be in {lb}{lo}, {hi}{rb}, got {value!r}")
+        raise ValueError(f"{label(owner, name)} must be in {lb}{lo}, {hi}{rb}, got {short_repr(value)}")
 
 
-def check_choice(owner: str, name: str, value: Any, allowed: tuple) -> None:
-    if value not in allowed:
-        raise ValueError(f"{owner}.{name} must be one of {allowed}, got {value!r}")
+def check_int(owner: str, name: str, value: int, lo: int, hi: int) -> int:
+    """``value`` as a Python int if it is a Python or numpy integer (not a bool) in ``[lo, hi]``."""
+    if not isinstance(value, (int, np.integer)) or isinstance(value, BOOL_TYPES) or not lo <= value <= hi:
+        raise ValueError(f"{label(owner, name)} must be an integer in [{lo}, {hi}], got {short_repr(value)} "
+                         f"({_kind(value)})")
+    return int(value)
+
+
+def check_bool(owner: str, name: str, value: bool) -> bool:
+    """``value`` as a Python bool if it is a Python or numpy bool (``"yes"``, 1 and None are refused)."""
+    if not isinstance(value, BOOL_TYPES):
+        raise ValueError(f"{label(owner, name)} must be True or False, got {short_repr(value)} ({_kind(value)})")
+    return bool(value)
+
+
+def _same_kind(value: Any, allowed: Any) -> bool:
+    if allowed is None:
+        return value is None
+    if isinstance(allowed, str):
+        return isinstance(value, str)
+    if isinstance(allowed, BOOL_TYPES):
+        return isinstance(value, BOOL_TYPES)
+    if isinstance(allowed, (int, np.integer)):
+        return isinstance(value, (int, np.integer)) and not isinstance(value, BOOL_TYPES)
+    return type(value) is type(allowed)
+
+
+def check_choice(owner: str, name: str, value: Any, allowed: tuple) -> Any:
+    """Return the entry of ``allowed`` that ``value`` equals (same kind: a string matches only strings)."""
+    for a in allowed:
+        if _same_kind(value, a):
+            try:
+                if value is a or bool(value == a):
+                    return a
+            except (TypeError, ValueError):  # e.g. an array compared with a string
+                continue
+    raise ValueError(f"{label(owner, name)} must be one of {allowed}, got {short_repr(value)}")
 
 
 def check_integer_ratio(owner: str, name: str, period: float, base: float, base_name: str) -> int:
@@ -57,13 +149,19 @@ def check_integer_ratio(owner: str, name: str, period: float, base: float, base_
 
 
 def from_mapping(cls, value, owner: str):
-    """Accept an instance of the dataclass ``cls`` or a dict of its fields; unknown keys raise."""
+    """Accept an instance of the dataclass ``cls`` or a dict of its fields; unknown keys raise.
+
+    Errors raised by ``cls`` itself are re-raised as ``ValueError`` prefixed with ``owner``.
+    """
     if isinstance(value, cls):
         return value
     if isinstance(value, dict):
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(value) - known)
+        known = {f.name for f in fields(cls) if f.init}
+        unknown = sorted((k for k in value if k not in known), key=repr)
         if unknown:
-            raise ValueError(f"{owner}: unknown field(s) {unknown}; allowed fields are {sorted(known)}")
-        return cls(**value)
+            raise ValueError(f"{owner}: unknown field(s) {short_repr(unknown)}; allowed fields are {sorted(known)}")
+        try:
+            return cls(**value)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{owner}: {exc}") from None
     raise ValueError(f"{owner} must be a {cls.__name__} or a dict of its fields, got {type(value).__name__}")

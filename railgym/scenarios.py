@@ -37,23 +37,81 @@ User scenarios come from a Python :class:`Scenario`, a dict, or a YAML/JSON file
 
 from __future__ import annotations
 
-import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from railgym._validation import check_choice, check_positive, check_range
+from railgym._validation import check_choice, check_finite, check_range, label, short_repr, short_text
+from railgym.io import read_document
 from railgym.physics.contact import CONDITIONS, PolachCondition
-from railgym.physics.rail import RailSchedule, Segment, resolve_condition
+from railgym.physics.rail import RailSchedule, Segment
 
 HELD_OUT_SEEDS = 100_000  # random:N with N < HELD_OUT_SEEDS is reserved for evaluation
+MAX_SEED = 2**63 - 1
 VEHICLE_MODES = (None, "constant", "dynamic")
+
+# Bounds every scenario satisfies (checked when a Scenario is built, so also when a file is loaded).
+MAX_SEGMENTS = 16  # rail segments per scenario (the env's compiled rail table holds this many)
+MAX_DURATION = 600.0  # [s] episode length
+MAX_POSITION = 100_000.0  # [m] |start| of a segment on the position axis
+MAX_SPEED = 40.0  # [m/s] initial speed
+MAX_DEMAND_POINTS = 64  # (time, fraction) points of the demand profile
+MAX_NAME_CHARS = 100
+MAX_DESCRIPTION_CHARS = 1000
+# Limits of a scenario file (railgym.io.read_document): a valid scenario is a few kB, 6 levels deep.
+MAX_FILE_BYTES = 64 * 1024
+MAX_FILE_DEPTH = 12
+MAX_FILE_NODES = 5_000
+SCENARIO_SUFFIXES = (".yaml", ".yml", ".json")
+#: A documented example scenario file shipped with the package.
+EXAMPLE_FILE = Path(__file__).resolve().parent / "data" / "scenarios" / "example_line.yaml"
+
+
+def _text_field(owner: str, name: str, value, max_chars: int) -> str:
+    if not isinstance(value, str):
+        raise ValueError(f"{label(owner, name)} must be a string, got {short_repr(value)} ({type(value).__name__})")
+    if len(value) > max_chars:
+        raise ValueError(f"{label(owner, name)} must have at most {max_chars} characters, got {len(value)}")
+    return str(value)
+
+
+def _demand_points(owner: str, demand) -> tuple[tuple[float, float], ...]:
+    if isinstance(demand, np.ndarray):
+        demand = demand.tolist()
+    if not isinstance(demand, (list, tuple)):
+        raise ValueError(f"{label(owner, 'demand')} must be a list of (time [s], fraction) pairs, got "
+                         f"{short_repr(demand)} ({type(demand).__name__})")
+    if not 1 <= len(demand) <= MAX_DEMAND_POINTS:
+        raise ValueError(f"{label(owner, 'demand')} must hold 1 to {MAX_DEMAND_POINTS} (time, fraction) points, "
+                         f"got {len(demand)}")
+    out = []
+    for i, p in enumerate(demand):
+        if isinstance(p, np.ndarray):
+            p = p.tolist()
+        if not isinstance(p, (list, tuple)) or len(p) != 2:
+            raise ValueError(f"{label(owner, f'demand[{i}]')} must be a (time [s], fraction) pair, got "
+                             f"{short_repr(p)}")
+        check_range(owner, f"demand[{i}] time", p[0], 0.0, MAX_DURATION)
+        check_range(owner, f"demand[{i}] fraction", p[1], 0.0, 1.0)
+        out.append((float(p[0]), float(p[1])))
+    times = [t for t, _ in out]
+    if any(b <= a for a, b in zip(times, times[1:], strict=False)):
+        raise ValueError(f"{label(owner, 'demand')} times must be strictly increasing, got {short_repr(times)}")
+    return tuple(out)
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """One episode's conditions. ``demand``: ((time [s], fraction of the torque limit in [0, 1]), ...)."""
+    """One episode's conditions. ``demand``: ((time [s], fraction of the torque limit in [0, 1]), ...).
+
+    Bounds (``ValueError`` naming the field otherwise): ``duration`` in (0, MAX_DURATION] s,
+    ``initial_speed`` in [0, MAX_SPEED] m/s, at most MAX_SEGMENTS rail segments starting within
+    MAX_DURATION s (time axis) or MAX_POSITION m (position axis), 1 to MAX_DEMAND_POINTS demand points with
+    times in [0, MAX_DURATION], ``wheel_load_factor`` in [0.5, 1.5], ``sensor_noise_scale`` in [0, 10].
+    Numbers may be Python or numpy integers or floats (stored as float); strings and bools are refused.
+    """
 
     name: str
     schedule: RailSchedule
@@ -67,23 +125,32 @@ class Scenario:
     seed: int | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
-        owner = f"Scenario {self.name!r}"
+        name = _text_field("Scenario", "name", self.name, MAX_NAME_CHARS)
+        owner = f"Scenario {short_repr(name)}"
         if not isinstance(self.schedule, RailSchedule):
-            raise ValueError(f"{owner}: schedule must be a RailSchedule")
-        check_positive(owner, "duration", self.duration)
-        check_range(owner, "initial_speed", self.initial_speed, 0.0, 40.0)
-        check_choice(owner, "vehicle_mode", self.vehicle_mode, VEHICLE_MODES)
+            raise ValueError(f"{owner}: schedule must be a RailSchedule, got {type(self.schedule).__name__}")
+        segs = self.schedule.segments
+        if len(segs) > MAX_SEGMENTS:
+            raise ValueError(f"{owner}: schedule has {len(segs)} rail segments; at most {MAX_SEGMENTS} are "
+                             f"supported")
+        bound = MAX_DURATION if self.schedule.axis == "time" else MAX_POSITION
+        for i, seg in enumerate(segs):
+            check_range(owner, f"schedule segment {i} start", seg.start, -bound, bound)
+        check_range(owner, "duration", self.duration, 0.0, MAX_DURATION, lo_open=True)
+        check_range(owner, "initial_speed", self.initial_speed, 0.0, MAX_SPEED)
+        mode = check_choice(owner, "vehicle_mode", self.vehicle_mode, VEHICLE_MODES)
         check_range(owner, "wheel_load_factor", self.wheel_load_factor, 0.5, 1.5)
         check_range(owner, "sensor_noise_scale", self.sensor_noise_scale, 0.0, 10.0)
-        demand = tuple((float(t), float(f)) for t, f in self.demand)
-        if not demand:
-            raise ValueError(f"{owner}: demand needs at least one (time, fraction) point")
-        times = [t for t, _ in demand]
-        if any(b <= a for a, b in zip(times, times[1:], strict=False)):
-            raise ValueError(f"{owner}: demand times must be strictly increasing, got {times}")
-        for i, (_, f) in enumerate(demand):
-            check_range(owner, f"demand[{i}] fraction", f, 0.0, 1.0)
-        object.__setattr__(self, "demand", demand)
+        description = _text_field(owner, "description", self.description, MAX_DESCRIPTION_CHARS)
+        if self.seed is not None and (not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool)
+                                      or not 0 <= self.seed <= MAX_SEED):
+            raise ValueError(f"{owner}: seed must be None or an integer in [0, 2**63), got {short_repr(self.seed)}")
+        values = {"name": name, "demand": _demand_points(owner, self.demand), "vehicle_mode": mode,
+                  "description": description, "seed": None if self.seed is None else int(self.seed)}
+        for k in ("duration", "initial_speed", "wheel_load_factor", "sensor_noise_scale"):
+            values[k] = float(getattr(self, k))
+        for k, v in values.items():
+            object.__setattr__(self, k, v)
 
     def demand_table(self) -> tuple[np.ndarray, np.ndarray]:
         t = np.array([p[0] for p in self.demand])
@@ -130,8 +197,8 @@ def _oil() -> Scenario:
 
 def random_scenario(seed: int) -> Scenario:
     """The random scenario drawn with ``seed`` (see the module doc for held-out seeds)."""
-    if not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"random scenario seed must be an integer >= 0, got {seed!r}")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, (bool, np.bool_)) or not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"random scenario seed must be an integer in [0, 2**63), got {short_repr(seed)}")
     rng = np.random.default_rng(int(seed))
     n_seg = int(rng.integers(3, 7))
     duration = 30.0
@@ -182,8 +249,16 @@ def list_scenarios() -> dict[str, str]:
     return out
 
 
+def draw_training_scenario(rng: np.random.Generator) -> Scenario:
+    """One scenario of the training stream: ``random:N`` with N drawn from ``rng`` in [HELD_OUT_SEEDS, 2**31)."""
+    return random_scenario(int(rng.integers(HELD_OUT_SEEDS, 2**31 - 1)))
+
+
 class ScenarioSource:
-    """Where an env's scenarios come from: one fixed scenario, or ``random`` (a new one per reset)."""
+    """Where an env's scenarios come from: one fixed scenario, or ``random`` (a new one per reset).
+
+    The spec is checked (and a file loaded) here, at construction, not at the first reset.
+    """
 
     def __init__(self, spec):
         self.random = isinstance(spec, str) and spec == "random"
@@ -192,105 +267,181 @@ class ScenarioSource:
     def draw(self, rng: np.random.Generator) -> Scenario:
         if self.fixed is not None:
             return self.fixed
-        return random_scenario(int(rng.integers(HELD_OUT_SEEDS, 2**31 - 1)))
+        return draw_training_scenario(rng)
 
     @property
     def name(self) -> str:
         return "random" if self.random else self.fixed.name
 
 
-def get_scenario(spec) -> Scenario:
-    """A scenario from a name, ``random:N``, a file path (.yaml/.yml/.json), a dict or a Scenario."""
+def _spec_error(spec) -> ValueError:
+    return ValueError(f"scenario must be one of {sorted(list_scenarios())}, random:N, a .yaml/.yml/.json path, "
+                      f"a dict or a Scenario; got {short_repr(spec)} ({type(spec).__name__})")
+
+
+def get_scenario(spec, rng: np.random.Generator | int | None = None) -> Scenario:
+    """A scenario from a name, ``random:N``, a file path (.yaml/.yml/.json, any case), a dict or a Scenario.
+
+    ``"random"`` returns one draw of the training stream (``draw_training_scenario``) from ``rng``: a numpy
+    Generator, or an integer seed (0 if omitted), so the same ``rng`` gives the same scenario. An env made
+    with ``scenario="random"`` instead draws a new one at every reset.
+    """
     if isinstance(spec, Scenario):
         return spec
     if isinstance(spec, dict):
         return scenario_from_dict(spec, "scenario")
-    if isinstance(spec, Path) or (isinstance(spec, str) and spec.endswith((".yaml", ".yml", ".json"))):
+    if isinstance(spec, os.PathLike):
         return load_scenario(spec)
-    if isinstance(spec, str):
-        if spec in _NAMED:
-            return _NAMED[spec]()
-        if spec.startswith("random:"):
-            tail = spec.split(":", 1)[1]
-            if not tail.isdigit():
-                raise ValueError(f"scenario {spec!r}: expected random:N with an integer N >= 0")
-            return random_scenario(int(tail))
-        if spec == "random":
-            raise ValueError("scenario 'random' draws a new scenario per reset; use ScenarioSource, "
-                             "or random:N for a fixed one")
-    raise ValueError(f"scenario must be one of {sorted(list_scenarios())}, random:N, a .yaml/.json path, "
-                     f"a dict or a Scenario; got {spec!r}")
+    if not isinstance(spec, str):
+        raise _spec_error(spec)
+    if spec in _NAMED:
+        return _NAMED[spec]()
+    if spec == "random":
+        if rng is None:
+            rng = 0
+        if not isinstance(rng, np.random.Generator):
+            if not isinstance(rng, (int, np.integer)) or isinstance(rng, (bool, np.bool_)) or rng < 0:
+                raise ValueError(f"get_scenario: rng must be a numpy Generator or an integer seed >= 0, got "
+                                 f"{short_repr(rng)}")
+            rng = np.random.default_rng(int(rng))
+        return draw_training_scenario(rng)
+    if spec.startswith("random:"):
+        tail = spec.split(":", 1)[1]
+        if not (tail.isascii() and tail.isdigit()) or len(tail) > 19 or int(tail) > MAX_SEED:
+            raise ValueError(f"scenario {short_repr(spec)}: expected random:N with an integer 0 <= N < 2**63")
+        return random_scenario(int(tail))
+    if spec.lower().endswith(SCENARIO_SUFFIXES):
+        return load_scenario(spec)
+    if "\x00" not in spec and len(spec) < 4096 and os.path.exists(spec):
+        return load_scenario(spec)  # refused there with the allowed suffixes
+    raise _spec_error(spec)
 
 
 def load_scenario(path) -> Scenario:
-    """Read a scenario from YAML or JSON; errors name the file and the field (YAML errors the line)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"scenario file {str(path)!r} does not exist")
-    text = path.read_text()
-    try:
-        if path.suffix == ".json":
-            data = json.loads(text)
-        else:
-            import yaml
+    """Read a scenario from a YAML or JSON file; every error names the file and the field (or line).
 
-            data = yaml.safe_load(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"scenario file {path}: invalid JSON at line {exc.lineno}, column {exc.colno}: "
-                         f"{exc.msg}") from None
-    except Exception as exc:  # yaml.YAMLError carries the line in its message
-        raise ValueError(f"scenario file {path}: invalid YAML: {exc}") from None
-    return scenario_from_dict(data, f"scenario file {path}")
+    The file is read with :func:`railgym.io.read_document` (UTF-8, at most MAX_FILE_BYTES, nesting and
+    alias-expanded size bounded, YAML 1.2 core schema) and checked by :func:`scenario_from_dict`.
+    """
+    data = read_document(path, what="scenario file", max_bytes=MAX_FILE_BYTES, max_depth=MAX_FILE_DEPTH,
+                         max_nodes=MAX_FILE_NODES)
+    return scenario_from_dict(data, f"scenario file {short_text(str(path))}")
 
 
 _TOP_FIELDS = ("name", "duration", "initial_speed", "vehicle_mode", "demand", "rail", "wheel_load_factor",
                "sensor_noise_scale", "description")
+_RAIL_FIELDS = ("axis", "transition", "segments")
+_SEGMENT_FIELDS = ("start", "condition")
+_CONDITION_FIELDS = ("mu_0", "k_a", "k_s", "d", "b")
+
+
+class _Doc:
+    """Checks on a parsed document; every message is ``<where>: field <path> ...``."""
+
+    def __init__(self, where: str):
+        self.where = where
+
+    def error(self, path: str, msg: str) -> ValueError:
+        return ValueError(f"{self.where}: field {path} {msg}")
+
+    def mapping(self, value, path: str, allowed: tuple, required: tuple = ()) -> dict:
+        if not isinstance(value, dict):
+            return_type = type(value).__name__
+            raise self.error(path, f"must be a mapping with fields {list(allowed)}, got {short_repr(value)} "
+                             f"({return_type})")
+        unknown = sorted((k for k in value if k not in allowed), key=repr)
+        if unknown:
+            raise self.error(path, f"has unknown field(s) {short_repr(unknown)}; allowed fields are {list(allowed)}")
+        missing = [k for k in required if k not in value]
+        if missing:
+            raise self.error(path, f"is missing field(s) {missing}")
+        return value
+
+    def number(self, value, path: str, default_note: str = "") -> float:
+        if value is None:
+            raise self.error(path, f"is empty (null); give a number{default_note}")
+        try:
+            check_finite("", "", value)
+        except ValueError:
+            raise self.error(path, f"must be a finite number, got {short_repr(value)} ({type(value).__name__})"
+                             + (" (numbers are not read from strings)" if isinstance(value, str) else "")) from None
+        return float(value)
+
+    def text(self, value, path: str, max_chars: int) -> str:
+        if not isinstance(value, str):
+            raise self.error(path, f"must be a string, got {short_repr(value)} ({type(value).__name__})")
+        if len(value) > max_chars:
+            raise self.error(path, f"must have at most {max_chars} characters, got {len(value)}")
+        return value
+
+    def seq(self, value, path: str, lo: int, hi: int, what: str) -> list:
+        if not isinstance(value, list):
+            raise self.error(path, f"must be a list of {what}, got {short_repr(value)} ({type(value).__name__})")
+        if not lo <= len(value) <= hi:
+            raise self.error(path, f"must hold {lo} to {hi} {what}, got {len(value)}")
+        return value
+
+
+def _condition(doc: _Doc, value, path: str) -> PolachCondition:
+    if isinstance(value, str):
+        if value not in CONDITIONS:
+            raise doc.error(path, f"names an unknown rail condition {short_repr(value)}; allowed names are "
+                            f"{list(CONDITIONS)} (or a mapping of {list(_CONDITION_FIELDS)})")
+        return CONDITIONS[value]
+    fields_ = doc.mapping(value, path, _CONDITION_FIELDS, _CONDITION_FIELDS)
+    numbers = {k: doc.number(fields_[k], f"{path}.{k}") for k in _CONDITION_FIELDS}
+    try:
+        return PolachCondition(**numbers)
+    except ValueError as exc:
+        raise doc.error(path, f"is not a valid Polach condition: {exc}") from None
 
 
 def scenario_from_dict(data, where: str = "scenario") -> Scenario:
+    """Build a :class:`Scenario` from the mapping of a scenario file (schema: the module doc)."""
+    doc = _Doc(where)
     if not isinstance(data, dict):
-        raise ValueError(f"{where}: expected a mapping at the top level, got {type(data).__name__}")
-    unknown = sorted(set(data) - set(_TOP_FIELDS))
-    if unknown:
-        raise ValueError(f"{where}: unknown field(s) {unknown}; allowed fields are {list(_TOP_FIELDS)}")
-    if "rail" not in data:
-        raise ValueError(f"{where}: missing field 'rail'")
-    rail = data["rail"]
-    if not isinstance(rail, dict) or "segments" not in rail:
-        raise ValueError(f"{where}: field 'rail' must be a mapping with 'segments'")
-    bad = sorted(set(rail) - {"axis", "transition", "segments"})
-    if bad:
-        raise ValueError(f"{where}: unknown field(s) rail.{bad}; allowed are axis, transition, segments")
-    segs = rail["segments"]
-    if not isinstance(segs, list) or not segs:
-        raise ValueError(f"{where}: rail.segments must be a non-empty list")
+        raise ValueError(f"{where}: expected a mapping of {list(_TOP_FIELDS)} at the top level, got "
+                         f"{type(data).__name__}")
+    doc.mapping(data, "(top level)", _TOP_FIELDS, ("rail",))
+    rail = doc.mapping(data["rail"], "rail", _RAIL_FIELDS, ("segments",))
+    segs = doc.seq(rail["segments"], "rail.segments", 1, MAX_SEGMENTS, "segments")
+    axis = rail.get("axis", "time")
+    if not (isinstance(axis, str) and axis in ("time", "position")):
+        raise doc.error("rail.axis", f"must be 'time' or 'position', got {short_repr(axis)}")
+    bound = MAX_DURATION if axis == "time" else MAX_POSITION
     segments = []
     for i, s in enumerate(segs):
-        if not isinstance(s, dict) or set(s) != {"start", "condition"}:
-            raise ValueError(f"{where}: rail.segments[{i}] must be a mapping with exactly 'start' and "
-                             f"'condition', got {s!r}")
-        try:
-            segments.append(Segment(float(s["start"]), resolve_condition(s["condition"])))
-        except (ValueError, TypeError) as exc:
-            raise ValueError(f"{where}: rail.segments[{i}]: {exc}") from None
+        path = f"rail.segments[{i}]"
+        doc.mapping(s, path, _SEGMENT_FIELDS, _SEGMENT_FIELDS)
+        start = doc.number(s["start"], f"{path}.start")
+        if not -bound <= start <= bound:
+            raise doc.error(f"{path}.start", f"must be in [{-bound}, {bound}] ({'s' if axis == 'time' else 'm'}), "
+                            f"got {short_repr(s['start'])}")
+        segments.append(Segment(start, _condition(doc, s["condition"], f"{path}.condition")))
+    transition = doc.number(rail["transition"], "rail.transition", " (or omit it: 0)") if "transition" in rail \
+        else 0.0
     try:
-        schedule = RailSchedule(tuple(segments), axis=rail.get("axis", "time"),
-                                transition=float(rail.get("transition", 0.0)))
+        schedule = RailSchedule(tuple(segments), axis=axis, transition=transition)
     except ValueError as exc:
-        raise ValueError(f"{where}: rail: {exc}") from None
-    demand = data.get("demand", [[0.0, 1.0]])
-    if not isinstance(demand, list) or not all(isinstance(p, (list, tuple)) and len(p) == 2 for p in demand):
-        raise ValueError(f"{where}: demand must be a list of [time, fraction] pairs, got {demand!r}")
-    kwargs = {k: data[k] for k in ("duration", "initial_speed", "vehicle_mode", "wheel_load_factor",
-                                   "sensor_noise_scale", "description") if k in data}
+        raise ValueError(f"{where}: field rail: {exc}") from None
+    kwargs: dict = {}
+    if "demand" in data:
+        demand = doc.seq(data["demand"], "demand", 1, MAX_DEMAND_POINTS, "[time, fraction] pairs")
+        points = []
+        for i, p in enumerate(demand):
+            if not isinstance(p, list) or len(p) != 2:
+                raise doc.error(f"demand[{i}]", f"must be a [time, fraction] pair, got {short_repr(p)}")
+            points.append((doc.number(p[0], f"demand[{i}] time"), doc.number(p[1], f"demand[{i}] fraction")))
+        kwargs["demand"] = tuple(points)
     for k in ("duration", "initial_speed", "wheel_load_factor", "sensor_noise_scale"):
-        if k in kwargs:
-            try:
-                kwargs[k] = float(kwargs[k])
-            except (TypeError, ValueError):
-                raise ValueError(f"{where}: field {k!r} must be a number, got {kwargs[k]!r}") from None
+        if k in data:
+            kwargs[k] = doc.number(data[k], k, " (or omit the field for its default)")
+    if "vehicle_mode" in data:
+        kwargs["vehicle_mode"] = data["vehicle_mode"]
+    if "description" in data:
+        kwargs["description"] = doc.text(data["description"], "description", MAX_DESCRIPTION_CHARS)
+    name = doc.text(data["name"], "name", MAX_NAME_CHARS) if "name" in data else "custom"
     try:
-        return Scenario(str(data.get("name", "custom")), schedule, demand=tuple(tuple(p) for p in demand),
-                        **kwargs)
+        return Scenario(name, schedule, **kwargs)
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from None

@@ -14,7 +14,15 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from railgym._validation import check_choice, check_integer_ratio, check_positive, check_range, from_mapping
+from railgym._validation import (
+    check_bool,
+    check_choice,
+    check_int,
+    check_integer_ratio,
+    check_positive,
+    check_range,
+    from_mapping,
+)
 from railgym.envs import pipeline as pl
 from railgym.envs.reward import RewardWeights, combine, reward_terms
 from railgym.physics.capability import cached_capability_table
@@ -63,13 +71,11 @@ class EnvConfig:
         check_choice(owner, "flux_source", self.flux_source, ("estimator", "true"))
         check_positive(owner, "control_period", self.control_period)
         check_range(owner, "control_period", self.control_period, 1e-4, 1.0)
-        if not isinstance(self.ground_speed_sensor, bool):
-            raise ValueError(f"{owner}: ground_speed_sensor must be True or False, got {self.ground_speed_sensor!r}")
+        gss = check_bool(owner, "ground_speed_sensor", self.ground_speed_sensor)
+        object.__setattr__(self, "ground_speed_sensor", gss)
         check_range(owner, "ground_speed_noise", self.ground_speed_noise, 0.0, 5.0)
-        if not isinstance(self.privileged, bool):
-            raise ValueError(f"{owner}: privileged must be True or False, got {self.privileged!r}")
-        if not isinstance(self.history, int) or isinstance(self.history, bool) or not 1 <= self.history <= 64:
-            raise ValueError(f"{owner}: history must be an integer in [1, 64], got {self.history!r}")
+        object.__setattr__(self, "privileged", check_bool(owner, "privileged", self.privileged))
+        object.__setattr__(self, "history", check_int(owner, "history", self.history, 1, 64))
         object.__setattr__(self, "reward", from_mapping(RewardWeights, self.reward, f"{owner}: reward"))
         if self.max_creepage is not None:
             check_range(owner, "max_creepage", self.max_creepage, 0.0, 100.0, lo_open=True)

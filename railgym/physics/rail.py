@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
-from railgym._validation import check_choice, check_finite, check_nonnegative, check_positive
+from railgym._validation import check_choice, check_finite, check_nonnegative, check_positive, short_repr
 from railgym.physics.contact import CONDITION_SIZE, CONDITIONS, PolachCondition, resolve_condition
 
 AXES = ("time", "position")
@@ -38,7 +38,10 @@ class Segment:
 
     def __post_init__(self) -> None:
         check_finite("Segment", "start", self.start)
+        object.__setattr__(self, "start", float(self.start))
         object.__setattr__(self, "condition", resolve_condition(self.condition))
+        if not isinstance(self.name, str):
+            raise ValueError(f"Segment.name must be a string, got {short_repr(self.name)}")
         if not self.name:
             object.__setattr__(self, "name", condition_name(self.condition))
 
@@ -55,12 +58,25 @@ class RailSchedule:
     def __post_init__(self) -> None:
         check_choice("RailSchedule", "axis", self.axis, AXES)
         check_nonnegative("RailSchedule", "transition", self.transition)
-        segs = tuple(s if isinstance(s, Segment) else Segment(*s) for s in self.segments)
+        object.__setattr__(self, "transition", float(self.transition))
+        if not isinstance(self.segments, (tuple, list)):
+            raise ValueError(f"RailSchedule.segments must be a tuple or list of Segments, got "
+                             f"{type(self.segments).__name__}")
+        segs = []
+        for i, s in enumerate(self.segments):
+            if isinstance(s, Segment):
+                segs.append(s)
+            elif isinstance(s, (tuple, list)) and len(s) in (2, 3):
+                segs.append(Segment(*s))
+            else:
+                raise ValueError(f"RailSchedule.segments[{i}] must be a Segment or a (start, condition) pair, "
+                                 f"got {short_repr(s)}")
+        segs = tuple(segs)
         if not segs:
             raise ValueError("RailSchedule.segments must hold at least one segment")
         starts = [s.start for s in segs]
         if any(b <= a for a, b in zip(starts, starts[1:], strict=False)):
-            raise ValueError(f"RailSchedule.segments must have strictly increasing starts, got {starts}")
+            raise ValueError(f"RailSchedule.segments must have strictly increasing starts, got {short_repr(starts)}")
         if starts[0] > 0.0:
             raise ValueError(f"RailSchedule: the first segment must start at <= 0, got {starts[0]}")
         gaps = np.diff(starts)
@@ -98,8 +114,10 @@ class RailSchedule:
     @classmethod
     def from_segments(cls, segments: Sequence, axis: str = "time", transition: float = 0.0) -> RailSchedule:
         """From ``[(start, condition), ...]`` with names, PolachConditions or dicts of Polach fields."""
-        return cls(tuple(Segment(float(s), resolve_condition(c)) for s, c in segments), axis=axis,
-                   transition=transition)
+        if not isinstance(segments, (tuple, list)):
+            raise ValueError(f"RailSchedule.from_segments: segments must be a list of (start, condition) pairs, got "
+                             f"{type(segments).__name__}")
+        return cls(tuple(Segment(s, resolve_condition(c)) for s, c in segments), axis=axis, transition=transition)
 
     # --- evaluation ---------------------------------------------------------------------------------
     @property
