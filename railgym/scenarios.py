@@ -63,7 +63,7 @@ MAX_DESCRIPTION_CHARS = 1000
 # Limits of a scenario file (railgym.io.read_document): a valid scenario is a few kB, 6 levels deep.
 MAX_FILE_BYTES = 64 * 1024
 MAX_FILE_DEPTH = 12
-MAX_FILE_NODES = 5_000
+MAX_FILE_NODES = 2_000
 SCENARIO_SUFFIXES = (".yaml", ".yml", ".json")
 #: A documented example scenario file shipped with the package.
 EXAMPLE_FILE = Path(__file__).resolve().parent / "data" / "scenarios" / "example_line.yaml"

@@ -271,13 +271,13 @@ def test_hostile_documents_are_refused_before_expansion(tmp_path):
         f"{chr(98 + i)}: &{chr(98 + i)} [" + ", ".join([f"*{chr(97 + i)}"] * 9) + "]\n" for i in range(8)) + BASE
     assert len(laughs) < 600  # 9**9 = 387 million strings once expanded
     cases = {
-        "laughs.yaml": (laughs, "expands to more than 5000 values"),
+        "laughs.yaml": (laughs, r"expands to more than \d+ values"),
         "cycle.yaml": ("a: &a [*a]\n" + BASE, "nested deeper than 12 levels after expanding aliases"),
         "deep.yaml": ("x: " + "[" * 5000 + "]" * 5000 + "\n" + BASE, "nested deeper than 12 levels"),
         "deep.json": ("[" * 100_000 + "]" * 100_000, r"\d+ bytes; at most"),
         "deep2.json": ('{"x": ' + "[" * 3000 + "]" * 3000 + "}", "nested deeper than 12 levels"),
-        "wide.yaml": ("x: [" + "1, " * 20_000 + "1]\n", "bytes; at most|more than 5000 values"),
-        "wide2.yaml": ("x: [" + "1," * 6_000 + "1]\n", "more than 5000 values"),
+        "wide.yaml": ("x: [" + "1, " * 20_000 + "1]\n", r"bytes; at most|more than \d+ values"),
+        "wide2.yaml": ("x: [" + "1," * 6_000 + "1]\n", r"more than \d+ values"),
         "long_int.yaml": ("duration: " + "9" * 5000 + "\n" + BASE, "a number of more than 400 characters"),
         "long_int.json": ('{"duration": ' + "9" * 5000 + "}", "a number of more than 400 characters"),
         "tag.yaml": ("duration: !!python/object/apply:os.system ['true']\n" + BASE,
