@@ -371,6 +371,8 @@ def read_document(path, *, what: str = "file", max_bytes: int = MAX_DOCUMENT_BYT
         raise ValueError(f"{what} must be a path (str or os.PathLike), got {type(path).__name__}")
     path = Path(path)
     where = f"{what} {short_text(str(path))}"
+    if "\x00" in str(path):
+        raise ValueError(f"{where}: a file name cannot hold a NUL character")
     suffix = path.suffix.lower()
     if suffix in YAML_SUFFIXES:
         fmt = "yaml"

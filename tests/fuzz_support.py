@@ -7,11 +7,15 @@ the same cases every time. A watchdog turns a hang into a failure instead of a s
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 
 import numpy as np
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
+
+from railgym.physics.contact import CONDITIONS
+from railgym.scenarios import MAX_DURATION, MAX_SEGMENTS, MAX_SPEED
 
 WATCHDOG_S = 120  # per test function: far beyond what any fuzz test needs, short of a stalled CI job
 
@@ -63,5 +67,50 @@ hostile_values = st.recursive(hostile_scalars, lambda inner: st.one_of(
     max_leaves=8)
 
 
-def names_one_of(message: str, words) -> bool:
-    return any(w in message for w in words)
+def is_real_number(value) -> bool:
+    """A finite Python or numpy integer or float (bools excluded): what a numeric option may be."""
+    if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, (bool, np.bool_)):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
+
+
+# Valid scenario documents (the schema of docs/scenarios.md).
+
+@st.composite
+def polach_dicts(draw):
+    k_a = draw(st.floats(0.05, 1.0))
+    return {"mu_0": draw(st.floats(0.01, 2.0)), "k_a": k_a, "k_s": min(draw(st.floats(0.01, 1.0)), k_a),
+            "d": draw(st.floats(0.01, 1.0)), "b": draw(st.floats(0.0, 100.0))}
+
+
+@st.composite
+def valid_docs(draw):
+    n = draw(st.integers(1, MAX_SEGMENTS))
+    gaps = draw(st.lists(st.floats(0.5, 30.0), min_size=n - 1, max_size=n - 1))
+    first = draw(st.sampled_from([0.0, 0, -1.0, -10]))
+    starts = [first]
+    for g in gaps:
+        starts.append(starts[-1] + g)
+    segments = [{"start": s, "condition": draw(st.one_of(st.sampled_from(list(CONDITIONS)), polach_dicts()))}
+                for s in starts]
+    rail = {"segments": segments}
+    if draw(st.booleans()):
+        rail["axis"] = draw(st.sampled_from(["time", "position"]))
+    if draw(st.booleans()):
+        rail["transition"] = draw(st.floats(0.0, 1.0)) * (min(gaps) if gaps else 10.0)
+    doc = {"rail": rail}
+    if draw(st.booleans()):
+        k = draw(st.integers(1, 5))
+        times = [0.0] + sorted(set(draw(st.lists(st.floats(0.01, MAX_DURATION), min_size=k - 1, max_size=k - 1))))
+        doc["demand"] = [[t, draw(st.floats(0.0, 1.0))] for t in times]
+    optional = {"name": unicode_text, "description": unicode_text, "duration": st.floats(0.01, MAX_DURATION),
+                "initial_speed": st.floats(0.0, MAX_SPEED), "vehicle_mode": st.sampled_from([None, "constant",
+                                                                                             "dynamic"]),
+                "wheel_load_factor": st.floats(0.5, 1.5), "sensor_noise_scale": st.floats(0.0, 10.0)}
+    for key, strat in optional.items():
+        if draw(st.booleans()):
+            doc[key] = draw(strat)
+    return doc

@@ -15,7 +15,7 @@ import tracemalloc
 import numpy as np
 import pytest
 import yaml
-from fuzz_support import fuzz_settings, hostile_scalars, hostile_values, unicode_text, watchdog
+from fuzz_support import fuzz_settings, hostile_scalars, hostile_values, unicode_text, valid_docs, watchdog
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -43,43 +43,6 @@ PEAK_BYTES = 20e6  # parsing any one fuzzed document may not allocate more than 
 # ----------------------------------------------------------------------------------------------------
 # Valid documents (and where each field is).
 # ----------------------------------------------------------------------------------------------------
-
-@st.composite
-def polach_dicts(draw):
-    k_a = draw(st.floats(0.05, 1.0))
-    return {"mu_0": draw(st.floats(0.01, 2.0)), "k_a": k_a, "k_s": min(draw(st.floats(0.01, 1.0)), k_a),
-            "d": draw(st.floats(0.01, 1.0)), "b": draw(st.floats(0.0, 100.0))}
-
-
-@st.composite
-def valid_docs(draw):
-    n = draw(st.integers(1, MAX_SEGMENTS))
-    gaps = draw(st.lists(st.floats(0.5, 30.0), min_size=n - 1, max_size=n - 1))
-    first = draw(st.sampled_from([0.0, 0, -1.0, -10]))
-    starts = [first]
-    for g in gaps:
-        starts.append(starts[-1] + g)
-    segments = [{"start": s, "condition": draw(st.one_of(st.sampled_from(list(CONDITIONS)), polach_dicts()))}
-                for s in starts]
-    rail = {"segments": segments}
-    if draw(st.booleans()):
-        rail["axis"] = draw(st.sampled_from(["time", "position"]))
-    if draw(st.booleans()):
-        rail["transition"] = draw(st.floats(0.0, 1.0)) * (min(gaps) if gaps else 10.0)
-    doc = {"rail": rail}
-    if draw(st.booleans()):
-        k = draw(st.integers(1, 5))
-        times = [0.0] + sorted(set(draw(st.lists(st.floats(0.01, MAX_DURATION), min_size=k - 1, max_size=k - 1))))
-        doc["demand"] = [[t, draw(st.floats(0.0, 1.0))] for t in times]
-    optional = {"name": unicode_text, "description": unicode_text, "duration": st.floats(0.01, MAX_DURATION),
-                "initial_speed": st.floats(0.0, MAX_SPEED), "vehicle_mode": st.sampled_from([None, "constant",
-                                                                                             "dynamic"]),
-                "wheel_load_factor": st.floats(0.5, 1.5), "sensor_noise_scale": st.floats(0.0, 10.0)}
-    for key, strat in optional.items():
-        if draw(st.booleans()):
-            doc[key] = draw(strat)
-    return doc
-
 
 def leaf_paths(doc) -> list[tuple]:
     """Every path of the document (mappings by key, lists by index), containers included."""
