@@ -20,7 +20,9 @@ Named scenarios (``list_scenarios()``):
 ``random`` draws its scenario seed from the env's generator in ``[100000, 2**31)``, so the held-out
 scenarios ``random:0`` ... ``random:99999`` are never seen in training.
 
-User scenarios come from a Python :class:`Scenario`, a dict, or a YAML/JSON file (``load_scenario``)::
+User scenarios come from a Python :class:`Scenario`, a dict, or a YAML/JSON file (``load_scenario``; the
+full schema with units, bounds and defaults is in docs/scenarios.md, and ``EXAMPLE_FILE`` is a commented
+example)::
 
     name: my_line
     duration: 30            # s
@@ -33,6 +35,13 @@ User scenarios come from a Python :class:`Scenario`, a dict, or a YAML/JSON file
       segments:
         - {start: 0, condition: dry}
         - {start: 10, condition: {mu_0: 0.1, k_a: 1.0, k_s: 0.4, d: 0.2, b: 0.4}}
+
+Every scenario is bounded when it is built (``MAX_DURATION``, ``MAX_SEGMENTS``, ...: the constants below),
+so a file, a dict and a ``Scenario`` are checked at load time, never first at an env's reset. Files are
+read by :func:`railgym.io.read_document` within ``MAX_FILE_BYTES``, ``MAX_FILE_DEPTH`` and
+``MAX_FILE_NODES`` (counted after YAML alias expansion). Numbers are never read from strings or bools;
+numpy scalars count as numbers. Every error is a ``ValueError`` naming the file (or ``scenario``) and the
+field.
 """
 
 from __future__ import annotations
