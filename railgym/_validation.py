@@ -63,14 +63,18 @@ def label(owner: str, name: str) -> str:
     return f"{owner}: {name}" if " " in owner else f"{owner}.{name}"
 
 
+def is_finite_real(value: Any) -> bool:
+    """:func:`is_real` and finite (an integer beyond the float range is not)."""
+    if not is_real(value):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
+
+
 def check_finite(owner: str, name: str, value: float) -> None:
-    ok = is_real(value)
-    if ok:
-        try:
-            ok = math.isfinite(float(value))
-        except OverflowError:  # an int beyond the float range
-            ok = False
-    if not ok:
+    if not is_finite_real(value):
         raise ValueError(f"{label(owner, name)} must be a finite number, got {short_repr(value)} ({_kind(value)})")
 
 

@@ -52,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from railgym._validation import check_choice, check_finite, check_range, label, short_repr, short_text
+from railgym._validation import check_choice, check_range, is_finite_real, label, short_repr, short_text
 from railgym.io import read_document
 from railgym.physics.contact import CONDITIONS, PolachCondition
 from railgym.physics.rail import RailSchedule, Segment
@@ -369,11 +369,9 @@ class _Doc:
     def number(self, value, path: str, default_note: str = "") -> float:
         if value is None:
             raise self.error(path, f"is empty (null); give a number{default_note}")
-        try:
-            check_finite("", "", value)
-        except ValueError:
+        if not is_finite_real(value):
             raise self.error(path, f"must be a finite number, got {short_repr(value)} ({type(value).__name__})"
-                             + (" (numbers are not read from strings)" if isinstance(value, str) else "")) from None
+                             + (" (numbers are not read from strings)" if isinstance(value, str) else ""))
         return float(value)
 
     def text(self, value, path: str, max_chars: int) -> str:
