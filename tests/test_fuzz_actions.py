@@ -36,6 +36,8 @@ def as_action(value, form: str):
 @pytest.fixture(scope="module")
 def env():
     e = ReAdhesionEnv(scenario="dry")
+    e.reset(seed=0)
+    e.step(0.0)  # compiles the pipeline (once per source version) before any watched case
     yield e
     e.close()
 
@@ -92,6 +94,8 @@ def test_non_numbers_and_misshaped_actions_are_refused_naming_the_action(env, ac
 @pytest.fixture(scope="module")
 def vec():
     v = ReAdhesionVectorEnv(num_envs=N_VEC, scenario="dry")
+    v.reset(seed=0)
+    v.step(np.zeros(N_VEC))
     yield v
     v.close()
 
