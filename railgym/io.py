@@ -18,6 +18,7 @@ import csv
 import json
 import os
 import re
+import stat
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -369,29 +370,27 @@ def read_document(path, *, what: str = "file", max_bytes: int = MAX_DOCUMENT_BYT
     """
     if not isinstance(path, (str, os.PathLike)):
         raise ValueError(f"{what} must be a path (str or os.PathLike), got {type(path).__name__}")
-    path = Path(path)
+    path = Path(path).expanduser()
     where = f"{what} {short_text(str(path))}"
     if "\x00" in str(path):
         raise ValueError(f"{where}: a file name cannot hold a NUL character")
-    suffix = path.suffix.lower()
-    if suffix in YAML_SUFFIXES:
-        fmt = "yaml"
-    elif suffix in JSON_SUFFIXES:
-        fmt = "json"
-    else:
-        raise ValueError(f"{where}: the name must end in .yaml, .yml or .json (any case), got "
-                         f"{short_repr(path.suffix or 'no suffix')}")
     try:
         if not path.exists():
             raise ValueError(f"{where} does not exist")
         if path.is_dir():
             raise ValueError(f"{where} is a directory, not a file")
-        if not path.is_file():
-            raise ValueError(f"{where} is not a regular file")
-        size = path.stat().st_size
-        if size > max_bytes:
-            raise ValueError(f"{where} is {size} bytes; at most {max_bytes} are read")
-        with path.open("rb") as fh:
+        suffix = path.suffix.lower()
+        if suffix not in YAML_SUFFIXES + JSON_SUFFIXES:
+            raise ValueError(f"{where}: the name must end in .yaml, .yml or .json (any case), got "
+                             f"{short_repr(path.suffix or 'no suffix')}")
+        # Opened without blocking and checked on the open file: a FIFO or device is refused, never read.
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with os.fdopen(fd, "rb") as fh:
+            info = os.fstat(fh.fileno())
+            if not stat.S_ISREG(info.st_mode):
+                raise ValueError(f"{where} is not a regular file")
+            if info.st_size > max_bytes:
+                raise ValueError(f"{where} is {info.st_size} bytes; at most {max_bytes} are read")
             raw = fh.read(max_bytes + 1)
     except OSError as exc:
         raise ValueError(f"{where} cannot be read: {exc.strerror or exc}") from None
@@ -406,4 +405,5 @@ def read_document(path, *, what: str = "file", max_bytes: int = MAX_DOCUMENT_BYT
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise ValueError(f"{where} is not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
+    fmt = "json" if path.suffix.lower() in JSON_SUFFIXES else "yaml"
     return parse_document(text, fmt, max_depth=max_depth, max_nodes=max_nodes, where=where)

@@ -104,7 +104,33 @@ def test_read_document_refuses_what_is_not_a_small_utf8_file(tmp_path):
     (tmp_path / "c.yaml").write_text("x: " + "1" * 200 + "\n")
     with pytest.raises(ValueError, match=r"config .*c\.yaml is 204 bytes; at most 100 are read"):
         read_document(tmp_path / "c.yaml", what="config", max_bytes=100)
+    (tmp_path / "x.toml").write_text("a = 1\n")
     with pytest.raises(ValueError, match=r"\.toml: the name must end in"):
         read_document(tmp_path / "x.toml")
     with pytest.raises(ValueError, match="must be a path"):
         read_document(3)
+
+
+def test_read_document_checks_the_file_before_its_name_and_never_blocks(tmp_path):
+    import os
+
+    from railgym.io import read_document
+
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(ValueError, match=r"folder is a directory, not a file"):
+        read_document(tmp_path / "folder")
+    with pytest.raises(ValueError, match=r"nothing\.txt does not exist"):
+        read_document(tmp_path / "nothing.txt")
+    if hasattr(os, "mkfifo"):  # nobody writes to it: a blocking open or read would hang here
+        os.mkfifo(tmp_path / "pipe.yaml")
+        with pytest.raises(ValueError, match=r"pipe\.yaml is not a regular file"):
+            read_document(tmp_path / "pipe.yaml")
+    if os.path.exists("/dev/zero"):
+        with pytest.raises(ValueError, match=r"the name must end in|not a regular file"):
+            read_document("/dev/zero")
+    target = tmp_path / "real.yaml"
+    target.write_text("a: 1\n")
+    (tmp_path / "link.yaml").symlink_to(target)
+    assert read_document(tmp_path / "link.yaml") == {"a": 1}
+    with pytest.raises(ValueError, match=r"a file name cannot hold a NUL"):
+        read_document("a\x00b.yaml")
