@@ -48,6 +48,12 @@ def short_text(text: str, limit: int = 300) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def short_path(path) -> str:
+    """A file name for a message: as is if printable (cut to 300 characters), else its escaped repr."""
+    text = str(path)
+    return short_text(text) if text.isprintable() else short_repr(text, 300)
+
+
 def is_real(value: Any) -> bool:
     """True for Python and numpy integers and floats; False for bools, strings and everything else."""
     return isinstance(value, REAL_TYPES) and not isinstance(value, BOOL_TYPES)

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from railgym._validation import short_repr, short_text
+from railgym._validation import short_path, short_repr, short_text
 
 
 def _default_mode() -> int:
@@ -371,7 +371,7 @@ def read_document(path, *, what: str = "file", max_bytes: int = MAX_DOCUMENT_BYT
     if not isinstance(path, (str, os.PathLike)):
         raise ValueError(f"{what} must be a path (str or os.PathLike), got {type(path).__name__}")
     path = Path(path).expanduser()
-    where = f"{what} {short_text(str(path))}"
+    where = f"{what} {short_path(path)}"
     if "\x00" in str(path):
         raise ValueError(f"{where}: a file name cannot hold a NUL character")
     try:

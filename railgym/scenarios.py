@@ -52,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from railgym._validation import check_choice, check_range, is_finite_real, label, short_repr, short_text
+from railgym._validation import check_choice, check_range, is_finite_real, label, short_path, short_repr
 from railgym.io import read_document
 from railgym.physics.contact import CONDITIONS, PolachCondition
 from railgym.physics.rail import RailSchedule, Segment
@@ -334,7 +334,7 @@ def load_scenario(path) -> Scenario:
     """
     data = read_document(path, what="scenario file", max_bytes=MAX_FILE_BYTES, max_depth=MAX_FILE_DEPTH,
                          max_nodes=MAX_FILE_NODES)
-    return scenario_from_dict(data, f"scenario file {short_text(str(path))}")
+    return scenario_from_dict(data, f"scenario file {short_path(path)}")
 
 
 _TOP_FIELDS = ("name", "duration", "initial_speed", "vehicle_mode", "demand", "rail", "wheel_load_factor",

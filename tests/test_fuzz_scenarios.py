@@ -301,3 +301,29 @@ def test_numpy_and_python_numbers_are_one_kind_in_dicts(value):
                                                               "transition": value}}
     s = scenario_from_dict(doc, WHERE)
     assert s.duration == 3.0 and s.initial_speed == 3.0 and s.schedule.transition == 3.0
+
+
+scenario_specs = st.one_of(
+    st.text(max_size=40), st.text(max_size=20).map(lambda t: t + st_suffix_cycle(t)),
+    st.sampled_from(["a\nb.yaml", "tab\t.json", "\x1b[2J.yml", "nul\x00.yaml"]),
+    st.text(max_size=12).map(lambda t: "random:" + t), st.integers(-5, 10**20).map(lambda n: f"random:{n}"),
+    st.sampled_from([".", "/", "~", "..", "/dev/null", "/proc/self/status", ".yaml", "/.json", "~/.yml"]),
+    hostile_values,
+)
+
+
+def st_suffix_cycle(text: str) -> str:
+    return (".yaml", ".YML", ".json", ".Json", "")[len(text) % 5]
+
+
+@fuzz_settings(150)
+@given(scenario_specs)
+def test_any_scenario_spec_gives_a_scenario_or_names_the_scenario(spec):
+    with watchdog():
+        try:
+            s = get_scenario(spec)
+        except ValueError as exc:
+            msg = str(exc)
+            assert msg.startswith("scenario") and len(msg) < 2000 and "\n" not in msg, msg
+            return
+    check_scenario_bounds(s)
