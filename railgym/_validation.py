@@ -147,12 +147,20 @@ def check_choice(owner: str, name: str, value: Any, allowed: tuple) -> Any:
 
 
 def check_integer_ratio(owner: str, name: str, period: float, base: float, base_name: str) -> int:
-    """Return ``period / base`` as an int, or raise if it is not (within 1e-9 relative) a whole number >= 1."""
-    ratio = period / base
+    """Return ``period / base`` as an int, or raise if it is not a whole number >= 1.
+
+    "Whole" within 1e-9 relative, or within the precision of ``period``'s own type if that is coarser
+    (an ``np.float32(0.01)`` is 0.01 to 7 digits only).
+    """
+    check_positive(owner, name, period)
+    tol = 1e-9
+    if isinstance(period, np.floating):
+        tol = max(tol, 4.0 * float(np.finfo(type(period)).eps))
+    ratio = float(period) / base
     n = round(ratio)
-    if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
+    if n < 1 or abs(ratio - n) > tol * max(1.0, ratio):
         raise ValueError(
-            f"{owner}.{name} = {period!r} must be a whole multiple (>= 1) of {base_name} = {base!r}; "
+            f"{label(owner, name)} = {short_repr(period)} must be a whole multiple (>= 1) of {base_name} = {base!r}; "
             f"the ratio is {ratio!r}"
         )
     return int(n)

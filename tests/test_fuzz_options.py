@@ -71,8 +71,10 @@ def expected_valid(name: str, value, options: dict):
     if name == "control_period":
         if not is_real_number(value) or not 1e-4 <= value <= 1.0:
             return False
-        ratio = value / SAMPLE_PERIOD[options.get("preset", "traction")]
-        if abs(ratio - round(ratio)) < 1e-12 * ratio and round(ratio) >= 1:
+        ratio = float(value) / SAMPLE_PERIOD[options.get("preset", "traction")]
+        # a whole multiple to the precision of the number's type (np.float32 holds 7 digits)
+        precision = float(np.finfo(type(value)).eps) if isinstance(value, np.floating) else 1e-15
+        if abs(ratio - round(ratio)) <= 2 * precision * ratio and round(ratio) >= 1:
             return True
         return None if abs(ratio - round(ratio)) < 1e-6 * ratio else False
     if name == "reward":
@@ -90,6 +92,7 @@ def expected_valid(name: str, value, options: dict):
 
 def control_periods(preset_period: float):
     return st.one_of(st.integers(1, 2000).map(lambda k: k * preset_period),
+                     st.integers(1, 2000).map(lambda k: np.float32(k * preset_period)),
                      st.integers(1, 200).map(lambda k: np.float64(k * 0.005)), st.floats(), hostile_scalars)
 
 
