@@ -46,6 +46,7 @@ field.
 
 from __future__ import annotations
 
+import difflib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -351,7 +352,7 @@ class _Doc:
         self.where = where
 
     def error(self, path: str, msg: str) -> ValueError:
-        return ValueError(f"{self.where}: field {path} {msg}")
+        return ValueError(f"{self.where}: {f'field {path}' if path else 'the document'} {msg}")
 
     def mapping(self, value, path: str, allowed: tuple, required: tuple = ()) -> dict:
         if not isinstance(value, dict):
@@ -360,7 +361,11 @@ class _Doc:
                              f"({return_type})")
         unknown = sorted((k for k in value if k not in allowed), key=repr)
         if unknown:
-            raise self.error(path, f"has unknown field(s) {short_repr(unknown)}; allowed fields are {list(allowed)}")
+            hints = [f"{m[0]!r} for {k!r}" for k in unknown[:5] if isinstance(k, str) and len(k) <= 100
+                     and (m := difflib.get_close_matches(k, allowed, n=1))]
+            hint = f" (did you mean {', '.join(hints)}?)" if hints else ""
+            raise self.error(path, f"has unknown field(s) {short_repr(unknown)}{hint}; allowed fields are "
+                             f"{list(allowed)}")
         missing = [k for k in required if k not in value]
         if missing:
             raise self.error(path, f"is missing field(s) {missing}")
@@ -409,7 +414,7 @@ def scenario_from_dict(data, where: str = "scenario") -> Scenario:
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected a mapping of {list(_TOP_FIELDS)} at the top level, got "
                          f"{type(data).__name__}")
-    doc.mapping(data, "(top level)", _TOP_FIELDS, ("rail",))
+    doc.mapping(data, "", _TOP_FIELDS, ("rail",))
     rail = doc.mapping(data["rail"], "rail", _RAIL_FIELDS, ("segments",))
     segs = doc.seq(rail["segments"], "rail.segments", 1, MAX_SEGMENTS, "segments")
     axis = rail.get("axis", "time")

@@ -36,7 +36,7 @@ from railgym.scenarios import (
 WHERE = "fuzzed doc"
 SCHEMA_WORDS = ("name", "duration", "initial_speed", "vehicle_mode", "demand", "rail", "wheel_load_factor",
                 "sensor_noise_scale", "description", "axis", "transition", "segments", "start", "condition",
-                "top level", "unknown field", "mu_0", "k_a", "k_s")
+                "top level", "the document", "unknown field", "mu_0", "k_a", "k_s")
 PEAK_BYTES = 20e6  # parsing any one fuzzed document may not allocate more than this at its peak
 
 
