@@ -346,3 +346,13 @@ def test_env_options_accept_numpy_scalars_and_refuse_look_alikes():
                       ("max_creepage", 10**400), ("reward", {"traction": "1"}), ("reward", {1: 2, "x": 3})]:
         with pytest.raises(ValueError, match=name):
             EnvConfig(**{name: bad})
+
+
+def test_misspelt_fields_get_a_suggestion(tmp_path):
+    with pytest.raises(ValueError, match=r"bad\.yaml: the document has unknown field\(s\) \['duratoin'\] "
+                                         r"\(did you mean 'duration' for 'duratoin'\?\)"):
+        get_scenario(_write(tmp_path, "bad.yaml", "duratoin: 5\n" + BASE))
+    with pytest.raises(ValueError, match=r"condition has unknown field\(s\) \['mu0'\] \(did you mean 'mu_0'"):
+        get_scenario({"rail": {"segments": [{"start": 0, "condition": {"mu0": 0.1}}]}})
+    with pytest.raises(ValueError, match=r"the document is missing field\(s\) \['rail'\]"):
+        get_scenario({"name": "x"})
