@@ -1,38 +1,17 @@
 """railgym: wheel-rail re-adhesion control environments with an EKF in the observation pipeline.
 
-Implements the traction system of Moradi & Havangi, "Estimation of Wheel-Rail Adhesion Force Using
-Traction System Behavior" (see README): induction motor (alpha, beta), gearbox, wheelset, Polach contact,
-changing rail conditions, EKF/UKF estimators, and Gymnasium environments around them.
+Implements the traction system of M. Moradi and R. Havangi, "Estimation of Wheel-Rail Adhesion Force Using
+Traction System Behavior": induction motor in the (alpha, beta) frame, gearbox, wheelset, Polach contact,
+changing rail conditions, EKF/UKF estimators, and Gymnasium environments around them. How railgym resolves
+the paper's inconsistencies is in the documentation's design page (docs/design.md).
 
-Importing railgym registers ``railgym/ReAdhesion-v0``.
+Importing railgym registers ``railgym/ReAdhesion-v0`` and points numba's on-disk cache at a folder keyed on
+railgym's source (:mod:`railgym._numba_cache`).
 """
 
-import hashlib
-import os
-from pathlib import Path
+from railgym import _numba_cache
 
-
-def _source_keyed_numba_cache() -> None:
-    """Point numba's on-disk cache at a folder keyed on a hash of railgym's source.
-
-    numba keys a cached kernel on its own file only, so a compiled caller (the env pipeline) would keep
-    running stale physics after a kernel it calls (in plant.py, drive.py, ...) changes. Keying the cache
-    folder on all of railgym's source makes any edit a fresh compile. A user's NUMBA_CACHE_DIR wins.
-    """
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return
-    import numba
-
-    root = Path(__file__).resolve().parent
-    h = hashlib.sha1()
-    for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode())
-        h.update(path.read_bytes())
-    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "railgym" / "numba"
-    numba.config.CACHE_DIR = str(base / h.hexdigest()[:16])
-
-
-_source_keyed_numba_cache()
+_numba_cache.configure()  # before any kernel is defined: the cache folder is keyed on railgym's source
 
 from gymnasium.envs.registration import register, registry  # noqa: E402
 
