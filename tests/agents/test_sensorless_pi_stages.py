@@ -22,7 +22,14 @@ import pytest
 
 import railgym
 from agents._common import ACCEL, ADHESION, DEMAND, LOAD_TORQUE, OMEGA, PREV_ACTION
-from agents.sensorless_pi import SensorlessPI
+from agents.sensorless_pi import (
+    AntiWindupParams,
+    DitherParams,
+    RampParams,
+    RecoveryParams,
+    SensorlessPI,
+    SlopeLoopParams,
+)
 
 PINNED = Path(__file__).parent / "data" / "sensorless_pi_pinned.npz"
 EPISODES = {"paper": 500, "random:0": 500, "dry_to_very_low": 800}
@@ -102,8 +109,48 @@ def test_synthetic_batch_gives_the_pinned_actions_bit_for_bit(pinned, controller
     assert np.array_equal(actions, pinned["synthetic_actions"])
     # The loop exercises every mode and the drive-limit clamp (else the pin would not guard them).
     assert set(np.unique(modes)) == {0, 1, 2}
-    assert (sat >= 10).sum() > 20  # sat_steps = 10
+    assert (sat >= controller.windup.sat_steps).sum() > 20
     assert np.array_equal(controller.features(state), pinned["synthetic_features"])
+
+
+def test_parameter_groups_accept_dicts_and_name_bad_fields():
+    env = make_env()
+    a = SensorlessPI.from_env(env, recovery={"cut": 0.2}, slope=SlopeLoopParams(target=0.5))
+    assert a.recovery == RecoveryParams(cut=0.2) and a.slope_target == 0.5
+    assert a.dither == DitherParams() and a.ramp == RampParams() and a.windup == AntiWindupParams()
+    with pytest.raises(ValueError, match=r"unknown RecoveryParams field\(s\) \['cutt'\]"):
+        SensorlessPI.from_env(env, recovery={"cutt": 0.2})
+    with pytest.raises(ValueError, match=r"SlopeLoopParams.target must be in \(0.0, inf\]"):
+        SlopeLoopParams(target=-0.6)
+    with pytest.raises(ValueError, match="RampParams.back must be in"):
+        RampParams(back=1.2)
+    with pytest.raises(ValueError, match="DitherParams.hz must be a finite number"):
+        DitherParams(hz=float("nan"))
+    with pytest.raises(ValueError, match="AntiWindupParams.sat_steps must be a whole number"):
+        AntiWindupParams(sat_steps=2.5)
+    with pytest.raises(TypeError, match="expected a RampParams or a dict"):
+        SensorlessPI.from_env(env, ramp=[0.1])
+    with pytest.raises(TypeError):
+        SensorlessPI.from_env(env, cut=0.2)  # the flat keywords of earlier versions are gone
+
+
+def test_a_parameter_group_reaches_its_stage(pinned):
+    """The recovery's torque (``cut``) only shows once a slip is detected: replaying the drop episode with a
+    non-braking recovery changes the actions only from the first recovery step on."""
+    obs = pinned["dry_to_very_low_obs"]
+    runs = {}
+    for cut in (-0.3, 0.2):
+        ctrl = SensorlessPI.from_env(make_env(), recovery={"cut": cut})
+        state, acts, modes = None, [], []
+        for k, o in enumerate(obs):
+            action, state = ctrl.predict(o[None], state=state, episode_start=np.array([k == 0]))
+            acts.append(action[0, 0])
+            modes.append(state["mode"][0])
+        runs[cut] = (np.array(acts), np.array(modes))
+    first = int(np.argmax(runs[-0.3][1] == 1))
+    assert first > 0 and np.array_equal(runs[-0.3][0][:first], runs[0.2][0][:first])
+    assert runs[-0.3][0][first] < 0.0 < runs[0.2][0][first]
+    assert np.array_equal(runs[-0.3][0], pinned["dry_to_very_low_actions"][:, 0])
 
 
 def _record(path: str) -> None:
