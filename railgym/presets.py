@@ -1,48 +1,27 @@
 """Named parameter presets: ``paper`` (the paper's values, reconciled) and ``traction`` (locomotive class).
 
 ``paper``
-    Table 2 motor and drivetrain and the paper's contact values (F_N = 60 kN, G, a, b, C11, Table 1)
-    verbatim. The printed paper is inconsistent in two ways (DESIGN-NOTES section 2); this preset
-    resolves them as follows:
-
-    * *Speed vs supply.* A 50 Hz supply with n_p = 3 has a synchronous speed of 104.7 rad/s, i.e. a wheel
-      surface speed of 104.7 / 7.5 * 0.34 = 4.75 m/s, not V = 15 m/s. The preset keeps the 50 Hz,
-      400 V supply (phase peak 326.6 V) and runs the vehicle in constant-speed mode at **V = 4.5 m/s**,
-      where the motor runs at 99.3 rad/s (5.2 % slip, about 45 N m: the rated point of a 4-5 kW
-      six-pole machine). V = 15 m/s is kept where the paper uses it for the contact alone: the
-      adhesion curves of Fig. 3 (``polach_force(..., speed=15)``).
-    * *Scale.* The Table 2 motor (breakdown torque about 110 N m at 400 V, 50 Hz) cannot carry the 60 kN
-      wheel's adhesion torque at the shaft (at 4.5 m/s: 2286 N m dry, 1216 wet, 284 low, 147 very low,
-      ``2 r F_max / n_i``). The preset keeps F_N = 60 kN and says so: on ``paper`` the wheel never
-      passes the adhesion peak, the load torque is set by the motor's operating point, and the rail
-      condition changes the creepage (by about 7 % between dry and very low) but hardly the torque.
-      It is the preset for the paper's estimator experiments; re-adhesion control needs ``traction``.
-
-    The torque drive of this preset (for the low-speed experiment) is sized on the same motor: rated
-    rotor flux 0.95 Wb (the no-load flux at 400 V, 50 Hz), 30 A current limit, 100 N m torque limit,
-    650 V DC link, 1 ms sampling as in the paper.
+    Table 2 motor and drivetrain, the paper's contact values (F_N = 60 kN, G, a, b, C11) and Table 1
+    conditions verbatim; a 400 V, 50 Hz supply; the paper's Q and R at 1 ms. The vehicle runs at a
+    constant **4.5 m/s**, since 50 Hz with n_p = 3 turns the wheel at 4.75 m/s, not the 15 m/s the paper
+    quotes (which stays for the adhesion curves alone). The Table 2 motor (breakdown torque about
+    110 N m) cannot reach any adhesion peak of the 60 kN wheel (147 N m at the shaft on very-low rail):
+    on ``paper`` the wheel never slips. It is the preset of the estimator experiments; re-adhesion
+    control needs ``traction``. Its torque drive (for the low-speed experiment): rated rotor flux 0.95 Wb,
+    30 A, 100 N m, 650 V DC link, 1 ms sampling.
 
 ``traction``
-    A locomotive-class axle (about 850 kW) on the paper's wheel, gear and contact, so that the motor can
-    really slip the wheel. Motor: the Modelica Buildings library's ``IM_200HP_400V_50Hz`` machine scaled
-    per unit (resistances by k_Z, inductances by k_Z f/f', inertia by k_S (omega/omega')^2) to 1100 V,
-    105 Hz, 2 pole pairs with a power ratio of about 1.2 (DESIGN-NOTES section 5): R_s 0.0886, R_r
-    0.0497 Ohm, L_s = L_r 23.9 mH, L_m 23.5 mH, J_m 0.77 kg m^2; synchronous speed 329.9 rad/s = a
-    wheel surface speed of 14.95 m/s with n_i 7.5, r 0.34 m. Its equivalent-circuit breakdown torque at
-    rated voltage and frequency is 2.88 kN m. Drive: 1000 A current limit, rated rotor flux 1.3 Wb,
-    torque limit 3.6 kN m, power limit 850 kW, 1800 V DC link, 2 kHz sampling (a high-power inverter's
-    rate; the paper samples at 1 kHz) with 80 Hz current-loop bandwidth. The available torque
-    ``min(3600, 850e3 / omega_m)`` exceeds the dry adhesion limit ``2 r F_max(V) / n_i`` at the shaft by
-    at least 20 % at every speed up to base speed (1.26 near standstill, where the limit tends to
-    mu_0 F_N; 1.33 at 15 m/s with the motor at zero creepage, 2569 vs 1934 N m, and 1.16 at the peak's own
-    creepage, where the motor already turns 14.5 % faster), which a test checks.
+    A locomotive-class axle (about 850 kW) on the paper's wheel, gear and contact. Motor: the Modelica
+    Buildings ``IM_200HP_400V_50Hz`` machine scaled per unit to 1100 V, 105 Hz, 2 pole pairs (R_s 0.0886,
+    R_r 0.0497 Ohm, L_s = L_r 23.9 mH, L_m 23.5 mH, J_m 0.77 kg m^2; base speed 14.95 m/s at the wheel).
+    Drive: 1000 A, rated flux 1.3 Wb, 3.6 kN m, 850 kW, 1800 V DC link, 2 kHz sampling, 80 Hz current
+    loops: the available torque exceeds the dry adhesion limit at the shaft by at least 20 % at every speed
+    up to base speed (a test checks it). Explicit wheelset inertia J_wheel = 82.9 kg m^2 (J_eqv 1.47 kg
+    m^2); dynamic vehicle, 50 t per driven axle, Davis resistance A = 600 N, B = 20 N s/m,
+    C = 1.2 N s^2/m^2.
 
-    Wheelset inertia, explicit (the paper gives only J_eqv): each wheel 15 kg m^2 (a 300 kg monobloc
-    wheel of 0.68 m tread diameter, radius of gyration 0.22 m), axle 1.6 kg m^2 (400 kg, 0.18 m
-    diameter), bull gear 8 kg m^2; with the motor referred to the axle (0.77 x 7.5^2 = 43.3 kg m^2)
-    J_wheel = 82.9 kg m^2, J_eqv = 1.47 kg m^2. The creep time constant at 15 m/s is then about 6 ms
-    (0.4 ms at 1 m/s). Vehicle: dynamic, 50 t per driven axle (an 80 t four-axle locomotive hauling
-    120 t), Davis A = 600 N, B = 20 N s/m, C = 1.2 N s^2/m^2 (1170 N at 15 m/s).
+The derivations (the per-unit scaling, the torque margin, the wheelset inertia, the EKF's Q at 2 kHz) are
+in the documentation's design document, section "Presets" (docs/design.md).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""Every ```python block of README.md runs on its own (a fresh interpreter, nothing from other blocks) and
-the quick example prints what the README says it prints."""
+"""Every ```python block of README.md runs on its own (a fresh interpreter, nothing from other blocks), the
+quick example prints what the README says it prints, and each documentation page's examples run."""
 
 from __future__ import annotations
 
@@ -49,3 +49,19 @@ def test_quick_example_prints_what_the_readme_shows(tmp_path):
     assert abs(est - truth) < 0.02 * truth and 0.9 * peak < truth <= peak
     xi, xi_peak = map(float, re.search(r"creepage (\S+) \(adhesion peak at (\S+)\)", proc.stdout).groups())
     assert 0.0 < xi < xi_peak
+
+
+def page_scripts() -> dict[str, str]:
+    """Each documentation page's ```python blocks joined in order (a page is read top to bottom)."""
+    pages = {}
+    for page in sorted((ROOT / "docs").glob("*.md")):
+        code = [body for tag, body in FENCE.findall(page.read_text()) if tag == "python"]
+        if code:
+            pages[page.name] = "\n".join(code)
+    return pages
+
+
+@pytest.mark.parametrize("page", list(page_scripts()))
+def test_documentation_page_examples_run(page, tmp_path):
+    proc = run_block(page_scripts()[page], tmp_path)
+    assert proc.returncode == 0, f"docs/{page} examples failed:\n{proc.stderr[-3000:]}"

@@ -40,14 +40,10 @@ Kernels (numba, ``cache=True``, callable from other njit code; ``x`` (6,), ``P``
 * ``ekf_step_batch_kernel(X, P, U, Z, m, Q, R, ts, disc, DIAG) -> int``: N independent filters
   (``X`` (N, 6), ``P`` (N, 6, 6), ``U``, ``Z`` (N, 2), ``DIAG`` (N, 4)) in a plain loop; returns
   the number of filters that recovered. ``ekf_step_batch_parallel_kernel`` (same signature) splits
-  the filters over numba threads with ``prange``. It is opt-in, not the default, because on the 2-vCPU
-  machine this was built on it only pays when nothing else runs: then it halves the time per filter
-  from 16 filters on (EKF 0.40 against 0.92 us at 1,024), but a call on 4 filters cost 7 ms; with
-  other processes on the machine (as in RL training, where the learner holds the other core) most
-  threaded calls stalled about 7 ms at the barrier at every batch size (a bare ``prange`` sum over
-  1,000 floats: 3.5-11 ms per call; omp and workqueue layers, either OMP wait policy alike), making
-  them 3-7x slower than the plain loop at 1,024 filters and 20-1,000x at 4-256. The plain loop costs
-  the same in both regimes. benchmarks/bench_estimators.py measures both (best and median).
+  the filters over numba threads with ``prange``. It is opt-in, not the default: it only pays on an
+  otherwise idle machine, while under load (RL training holding the other core) its thread barrier
+  stalls each call by milliseconds. docs/tuning.md has the measurements; benchmarks/bench_estimators.py
+  measures both.
 * ``ekf_run_kernel(x, P, u_seq, z_seq, m, Q, R, ts, disc, x_hat_seq, p_diag_seq, diag_seq, diag) -> int``:
   a whole recorded sequence (``u_seq``, ``z_seq`` (n, 2)) in one call, ``x_hat_seq`` (n, 6) written;
   ``p_diag_seq`` (n, 6) and ``diag_seq`` (n, 4) are written only if they have n rows (pass

@@ -12,20 +12,17 @@ At each drive sample (period ``T_s``) the drive
    (``FW_SEEK_RATE`` x ``fw_bandwidth``), so an excessive command settles on the drive's steady-state
    capability (railgym.physics.capability; within 1 % on both presets from base speed to 2.6x it).
    Otherwise it follows the last sample's modulation ``|u| / u_max``: it grows above 0.95 and decays
-   below. Without it the drive, holding the flux on the 1/omega law, runs out of voltage for the torque
-   current above base speed (28 % torque shortfall at 1.2x base speed on ``paper``);
+   below, so that the drive does not run out of voltage for the torque current above base speed;
 3. computes ``i_d* = psi* / L_m + PI_psi(psi* - |psi|)`` and ``i_q* = T* / (3/2 n_p L_m/L_r |psi|)``,
    limited so that ``|i*| <= I_max`` with the d axis given priority, and so that the steady state at the
    flux reference needs at most 0.95 ``u_max`` (``IQ_MODULATION``; the largest such ``|i_q|`` by bisection
-   on ``u_d = R_s i_d - omega_e sigma L_s i_q``, ``u_q = R_s i_q + omega_e L_s i_d``). Without that limit an
-   unreachable ``i_q*`` kept the q loop saturated, the modulation above 0.95 and the field weakening
-   lowering the flux to its floor: traction delivered 47 % of its capability at 1.8x base speed. The flux
-   PI (gains
+   on ``u_d = R_s i_d - omega_e sigma L_s i_q``, ``u_q = R_s i_q + omega_e L_s i_d``), so that an
+   unreachable ``i_q*`` cannot keep the q loop saturated and drive the flux down. The flux PI (gains
    ``K_p = omega_psi L_r / (R_r L_m)``, ``K_i = omega_psi / L_m``: it cancels the rotor time constant of
    ``psi = L_m i_d / (1 + s L_r/R_r)``, closing with bandwidth ``flux_bandwidth``) removes the flux
    deficit that the held voltage leaves: the loops regulate the sampled currents while the frame turns
-   by ``omega_e T_s`` over a sample, so the sample-average i_d is below the sampled one (19 % less flux
-   at 0.9x base speed on ``traction`` without the loop);
+   by ``omega_e T_s`` over a sample, so the sample-average i_d is below the sampled one
+   (docs/tuning.md has what each of these pieces fixed, measured);
 4. runs PI current loops in the rotor-flux frame with decoupling feedforward. In that frame the stator
    equations are (from eqs (6)-(9))::
 
