@@ -1,10 +1,11 @@
 """Packaging: one version, and a wheel that works outside the repository.
 
-The slow test builds a wheel from a copy of this tree, installs it into a fresh virtual environment without
-touching the network (``--no-deps --no-index``; the already-installed dependencies are made visible
-through ``PYTHONPATH`` by links to every entry of this environment's site-packages except railgym's own),
-and runs the ``railgym-evaluate`` console script from an empty directory. Its ``results.json`` must equal the
-one ``python evaluate.py`` writes in the clone for the same job.
+The slow test builds a wheel from a copy of this tree (setuptools with warnings as errors), installs it
+into a fresh virtual environment without touching the network (``--no-deps --no-index``; the installed
+dependencies are made visible through ``PYTHONPATH`` by links to every entry of this environment's
+site-packages except railgym's own), and runs the ``railgym-evaluate`` console script from an empty
+directory. Its ``results.json`` must equal the one ``python evaluate.py`` writes in the clone for the same
+job.
 """
 
 from __future__ import annotations
@@ -86,8 +87,11 @@ def _dependency_path(dst: Path) -> Path:
 def test_wheel_runs_the_benchmark_outside_the_repository(tmp_path):
     src = _copy_tree(tmp_path / "src")
     dist = tmp_path / "dist"
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
-                    str(dist), str(src)], check=True, capture_output=True, text=True)
+    # The build backend in this interpreter with warnings as errors: a setuptools deprecation fails the test.
+    build = subprocess.run([sys.executable, "-W", "error", "-c",
+                            f"from setuptools import build_meta; build_meta.build_wheel({str(dist)!r})"],
+                           cwd=src, capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr[-3000:]
     (wheel,) = dist.glob("railgym-*.whl")
     assert wheel.name.startswith(f"railgym-{railgym.__version__}-")
     names = set(zipfile.ZipFile(wheel).namelist())
