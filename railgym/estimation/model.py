@@ -24,7 +24,7 @@ Discretisation (``disc``; ``DISCRETISATIONS`` maps names to codes):
 * ``"euler"`` (0): one forward-Euler step, ``x+ = x + T_s g(x, u)``, ``F = I + T_s A(x)`` with
   ``A = dg/dx``: the paper's choice. At 1 ms it is not the continuous motor (the 50 Hz electrical mode
   is amplified by ``|1 + j omega_e T_s| > 1``): against the continuous plant an EKF predicting with it
-  is biased by tens of N m in T_L (DESIGN-NOTES section 3; the measured figure is in the tests).
+  is biased by tens of N m in T_L (docs/design.md, "Discretisation"; the measured figure is in the tests).
 * ``"rk4"`` (1, the default): one classical RK4 step over ``T_s`` with ``u`` held. Its Jacobian is
   the exact derivative of the RK4 map (not ``expm`` or ``I + A T_s``): with stage states ``X_i`` and
   stage slopes ``k_i = g(X_i)``,

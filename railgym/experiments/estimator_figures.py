@@ -29,6 +29,7 @@ FIGURES = {
     "figC_errors.png": "Figs 23-26: EKF and UKF estimation errors (|e|, log-log)",
     "figC_running_rmse.png": "Figs 27-30 and Table 3: running RMSE over time, run times",
     "figD_robustness.png": "D: RMSE after 0.5 s with R_r, R_s, J_eqv off by +-20 %",
+    "fig_pcrlb.png": "EKF and UKF RMSE over Monte Carlo runs against sqrt(PCRLB), speed and load torque",
 }
 C_TRUE, C_EKF, C_UKF, C_EULER = "k", "tab:blue", "tab:orange", "tab:red"
 SEG_COLORS = {"dry": "tab:red", "wet": "tab:blue", "low": "tab:green", "very_low": "tab:purple"}
@@ -372,8 +373,33 @@ def fig_robustness(out: Path, d: dict) -> None:
     plt.close(fig)
 
 
-def write_figures(out: Path, pre, cfg, ac: dict, steps: dict, b: dict, d: dict, summary_c: dict | None = None
-                  ) -> dict:
+def fig_pcrlb(out: Path, bounds: dict) -> None:
+    """Per case (rows): RMSE over the Monte Carlo runs of speed and T_L against sqrt(PCRLB), log scale."""
+    import matplotlib.pyplot as plt
+
+    titles = {"A_model": "A, filters' own model (truth = model)", "A_plant": "A, real plant, cold start",
+              "B_plant": "B, low-speed loop, real plant (ratio: steady parts)"}
+    cases = [c for c in ("A_model", "A_plant", "B_plant") if c in bounds]
+    fig, ax = plt.subplots(len(cases), 2, figsize=(12, 3.2 * len(cases)), layout="constrained", squeeze=False)
+    for row, case in enumerate(cases):
+        c = bounds[case]
+        for col, (j, lab) in enumerate(((4, "omega_m [rad/s]"), (5, "T_L [N m]"))):
+            a = ax[row, col]
+            a.semilogy(c["t"], c["sqrt_bound"][:, j], color="k", lw=1.5, label="sqrt(PCRLB)")
+            for kind, colr in (("ekf", C_EKF), ("ukf", C_UKF)):
+                r = c[kind]["ratio"][("omega_m", "T_L")[col]]
+                a.semilogy(c["t"], c[kind]["rmse_t"][:, j], color=colr, lw=0.8, alpha=0.85,
+                           label=f"{kind.upper()} RMSE (ratio after 0.5 s {r:.2f})")
+            a.set(title=f"{titles[case]}: {lab}", xlabel="t [s]")
+            a.legend(fontsize=7)
+    fig.suptitle("RMSE over Monte Carlo runs vs the posterior Cramer-Rao bound")
+    _grid(ax.ravel())
+    save_figure(fig, out / "fig_pcrlb.png")
+    plt.close(fig)
+
+
+def write_figures(out: Path, pre, cfg, ac: dict, steps: dict, b: dict, d: dict, summary_c: dict | None = None,
+                  bounds: dict | None = None) -> dict:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -390,7 +416,9 @@ def write_figures(out: Path, pre, cfg, ac: dict, steps: dict, b: dict, d: dict, 
     fig_low_speed(out, b)
     fig_c(out, ac, summary_c)
     fig_robustness(out, d)
-    return FIGURES
+    if bounds is not None:
+        fig_pcrlb(out, bounds)
+    return {k: v for k, v in FIGURES.items() if bounds is not None or k != "fig_pcrlb.png"}
 
 
 def _cols(prefix: str, m: np.ndarray) -> dict:

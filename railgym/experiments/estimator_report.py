@@ -1,6 +1,11 @@
-"""Acceptance checks (issue 3) and the markdown report of the estimator experiments.
+"""Acceptance checks and the markdown report of the estimator experiments.
 
-``acceptance(summary)`` measures issue 3's numbers on a summary built by
+The acceptance targets: experiment A's EKF speed RMSE after 0.5 s within 0.5 % of the maximum speed and
+its T_L RMSE within 2 % of the maximum |T_L|, the adhesion force within 5 % over the last second of each
+rail segment, experiment B's speed estimate back within 0.2 rad/s of the truth within 1 s of each
+reversal, and the EKF's speed and T_L RMSE within 1.5x sqrt(PCRLB) on A (``estimator_bounds``).
+
+``acceptance(summary)`` measures them on a summary built by
 ``railgym.experiments.estimators.build_summary``; ``report(summary)`` is the short markdown text that
 ``python evaluate.py estimators`` prints.
 """
@@ -9,12 +14,13 @@ from __future__ import annotations
 
 from railgym.experiments.estimator_metrics import STATES, UNITS
 
-B_SPEED_LIMIT = 0.2  # rad/s, issue 3
+B_SPEED_LIMIT = 0.2  # rad/s
+PCRLB_RATIO_LIMIT = 1.5
 B_SETTLE_LIMIT = 1.0  # s
 
 
 def acceptance(summary: dict) -> dict:
-    """Issue 3's acceptance numbers, measured (plus one extra check on B's speed tracking)."""
+    """The acceptance numbers, measured (plus extra checks, marked ``target: False``)."""
     a = summary["A"]["ekf"]
     w, tl = a["omega_m"], a["T_L"]
     seg = max(s["max_rel_error_last_second"] for s in summary["A"]["segments"])
@@ -24,12 +30,12 @@ def acceptance(summary: dict) -> dict:
         vals = [r[key] for r in rev]
         return None if not vals or any(v is None for v in vals) else max(vals)
 
-    def check(value, limit, unit, definition, issue=True):
+    def check(value, limit, unit, definition, target=True):
         ok = value is not None and value <= limit
         return {"value": value, "limit": limit, "pass": bool(ok), "unit": unit, "definition": definition,
-                "issue_3": issue}
+                "target": target}
 
-    return {
+    out = {
         "A_speed_rmse": check(w["rmse_converged"], 0.005 * w["scale"], "rad/s",
                               "EKF speed RMSE after 0.5 s <= 0.5 % of the maximum speed"),
         "A_T_L_rmse": check(tl["rmse_converged"], 0.02 * tl["scale"], "N m",
@@ -40,8 +46,18 @@ def acceptance(summary: dict) -> dict:
                                         "after each reversal |omega_hat - omega| stays below 0.2 rad/s within 1 s"),
         "B_speed_tracking_settling": check(worst("tracking_settle_s"), B_SETTLE_LIMIT, "s",
                                            "extra: after each reversal |omega_ref - omega| stays below 0.2 rad/s "
-                                           "within 1 s (the sensorless loop itself)", issue=False),
+                                           "within 1 s (the sensorless loop itself)", target=False),
     }
+    if "bounds" in summary:
+        bd = summary["bounds"]["A_plant"]["ekf"]["ratio"]
+        out["A_pcrlb_ratio"] = check(max(bd["omega_m"], bd["T_L"]), PCRLB_RATIO_LIMIT, "-",
+                                     "experiment A (real plant, cold start): the larger of the EKF's speed and "
+                                     "T_L RMSE / sqrt(PCRLB) after 0.5 s <= 1.5")
+        bm = summary["bounds"]["A_model"]["ekf"]["ratio"]
+        out["A_model_pcrlb_ratio"] = check(max(bm["omega_m"], bm["T_L"]), PCRLB_RATIO_LIMIT, "-",
+                                           "extra: the same on the filters' own model (truth = model)",
+                                           target=False)
+    return out
 
 
 def _fmt(v, spec=".3g"):
@@ -87,13 +103,21 @@ def report(summary: dict) -> str:
         cold = [d["cold_start"][k][case] for k in ("ekf", "ukf")]
         cells.append(", ".join("diverged" if m["diverged"] else "converged" for m in cold))
         lines.append(f"| {case} | " + " | ".join(cells) + " |")
+    if "bounds" in summary:
+        lines += ["", "### RMSE / sqrt(PCRLB) after 0.5 s (Monte Carlo runs; 1 = efficient)", "",
+                  "| case | runs | EKF speed | EKF T_L | UKF speed | UKF T_L | sqrt(PCRLB) speed [rad/s] | "
+                  "sqrt(PCRLB) T_L [N m] |", "|---|---|---|---|---|---|---|---|"]
+        for case, c in summary["bounds"].items():
+            e, u, sb = c["ekf"]["ratio"], c["ukf"]["ratio"], c["sqrt_pcrlb_converged"]
+            lines.append(f"| {case} | {c['n_runs']} | {e['omega_m']:.3f} | {e['T_L']:.3f} | {u['omega_m']:.3f} | "
+                         f"{u['T_L']:.3f} | {sb['omega_m']:.3g} | {sb['T_L']:.3g} |")
     eb = a["euler_bias"]
     lines += ["", f"Euler as printed: mean error after 0.5 s T_L {eb['T_L_nm']:+.1f} N m, speed "
                   f"{eb['omega_m_rad_s']:+.2f} rad/s (rk4: {eb['rk4_T_L_nm']:+.3f} N m, "
                   f"{eb['rk4_omega_m_rad_s']:+.4f} rad/s).",
-              "", "### Acceptance (issue 3)", "", "| check | measured | limit | pass |", "|---|---|---|---|"]
+              "", "### Acceptance", "", "| check | measured | limit | pass |", "|---|---|---|---|"]
     for name, chk in summary["acceptance"].items():
-        tag = "" if chk["issue_3"] else " (extra)"
+        tag = "" if chk["target"] else " (extra)"
         lines.append(f"| {name}{tag} | {_fmt(chk['value'], '.4g')} {chk['unit']} | {chk['limit']:.4g} {chk['unit']} | "
                      f"{'PASS' if chk['pass'] else 'FAIL'} |")
     return "\n".join(lines)

@@ -56,6 +56,7 @@ import numpy as np
 
 from railgym.estimation import DEFAULT_P0, DEFAULT_X0, EKF, PAPER_Q, PAPER_R, UKF, CurrentSensor
 from railgym.experiments import _filterpy_ref
+from railgym.experiments.estimator_bounds import run_bounds, strip_curves
 from railgym.experiments.estimator_metrics import (
     STATES,
     estimate_matrix,
@@ -87,6 +88,8 @@ class Config:
     b_steps: tuple = ((0.0, 6.0), (4.0, -6.0), (14.0, 6.0))
     filterpy_steps: int | None = None  # None: all of A's samples
     repeats: int = 3
+    bound_runs_a: int = 20  # Monte Carlo runs of the PCRLB comparison on A (model and plant)
+    bound_runs_b: int = 4  # closed-loop runs of B for the PCRLB comparison
 
     @property
     def a_duration(self) -> float:
@@ -95,7 +98,7 @@ class Config:
 
 FULL = Config()
 QUICK = Config(segment_s=2.0, steps_segment_s=1.0, b_duration=4.0, b_steps=((0.0, 6.0), (2.0, -6.0)),
-               filterpy_steps=500, repeats=1)
+               filterpy_steps=500, repeats=1, bound_runs_a=4, bound_runs_b=1)
 
 
 def a_schedule(cfg: Config) -> RailSchedule:
@@ -337,7 +340,7 @@ def _with(metrics: dict, **extra) -> dict:
     return {**metrics, **extra}
 
 
-def build_summary(pre, cfg: Config, ac: dict, steps: dict, b: dict, d: dict) -> dict:
+def build_summary(pre, cfg: Config, ac: dict, steps: dict, b: dict, d: dict, bounds: dict | None = None) -> dict:
     fp = ac["filterpy"]
     eu, rk = ac["metrics"]["ekf_euler"], ac["metrics"]["ekf"]
     summary = {
@@ -377,6 +380,8 @@ def build_summary(pre, cfg: Config, ac: dict, steps: dict, b: dict, d: dict) -> 
               "x0": d["x0_supply_run"], "ekf": d["supply_run"]["ekf"], "ukf": d["supply_run"]["ukf"],
               "cold_start": d["cold_start"], "low_speed_record": d["low_speed_record"]},
     }
+    if bounds is not None:
+        summary["bounds"] = strip_curves(bounds)
     summary["acceptance"] = acceptance(summary)
     return summary
 
@@ -407,12 +412,13 @@ def run(out="out/estimators", *, quick: bool = False, figures: bool = True, csv:
     steps = timed("A_torque_steps", experiment_a_steps, pre, cfg)
     b = timed("B", experiment_b, pre, cfg)
     d = timed("D", experiment_d, pre, ac, b)
-    summary = build_summary(pre, cfg, ac, steps, b, d)
+    bounds = timed("bounds", run_bounds, pre, cfg, ac, b, cfg.bound_runs_a, cfg.bound_runs_b, NOISE_SEED_B + 1)
+    summary = build_summary(pre, cfg, ac, steps, b, d, bounds)
     if csv:
         summary["csv"] = timed("csv", estimator_figures.write_csvs, out, ac, steps, b, d)
     if figures:
         summary["figures"] = timed("figures", estimator_figures.write_figures, out, pre, cfg, ac, steps, b, d,
-                                   summary["C"])
+                                   summary["C"], bounds)
     summary["stage_wall_s"] = clock
     summary["wall_time_s"] = time.perf_counter() - t_start
     write_json(out / "summary.json", summary)

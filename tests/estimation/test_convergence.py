@@ -1,4 +1,5 @@
-"""Experiment A's acceptance numbers on the paper preset, and the Euler bias of DESIGN-NOTES section 3.
+"""Experiment A's acceptance numbers on the paper preset, and the bias of the paper's forward-Euler
+prediction.
 
 Measured on this run (seeded sensor noise, 35 s, after the first 0.5 s):
 
@@ -8,7 +9,7 @@ Measured on this run (seeded sensor noise, 35 s, after the first 0.5 s):
 | UKF rk4 | 0.0088 | 0.189 | -0.187 |
 | EKF euler | 3.90 | 104.4 | +104.4 |
 
-Limits (issue 3): speed RMSE <= 0.5 % of max speed (0.50 rad/s), T_L RMSE <= 2 % of max |T_L| (2.1 N m).
+Limits: speed RMSE <= 0.5 % of max speed (0.50 rad/s), T_L RMSE <= 2 % of max |T_L| (2.1 N m).
 
 The rk4 T_L error is almost all bias, and it is not the filter's: the filter's T_L is constant over a
 sample, so it estimates the sample-averaged load torque, while the plant logs the contact torque at
@@ -70,8 +71,8 @@ def test_adhesion_force_within_5_percent_over_last_second_of_each_condition(cls,
 
 
 def test_euler_discretisation_is_biased(paper_preset, paper_run):
-    """DESIGN-NOTES section 3: an EKF predicting with forward Euler at 1 ms against the continuous plant is
-    biased by about 100 N m in T_L. Measured here: +104.4 N m in T_L (the true T_L is 42.9 N m) and
+    """docs/design.md, "Discretisation": an EKF predicting with forward Euler at 1 ms against the continuous
+    plant is biased by about 100 N m in T_L. Measured here: +104.4 N m in T_L (the true T_L is 42.9 N m) and
     -3.9 rad/s in speed, against -0.19 N m and +0.007 rad/s with rk4."""
     _, x_eu, _ = _run(EKF, paper_preset, paper_run, discretisation="euler")
     _, x_rk, _ = _run(EKF, paper_preset, paper_run, discretisation="rk4")

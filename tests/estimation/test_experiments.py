@@ -1,4 +1,4 @@
-"""The paper's experiments A-D (``python evaluate.py estimators``): issue 3's acceptance numbers on a shortened
+"""The paper's experiments A-D (``python evaluate.py estimators``): their acceptance numbers on a shortened
 run, the output files, and the helpers they rest on.
 
 The shortened run (``run(out, quick=True)``): A over the four rail conditions with 2 s segments (7 s), the
@@ -81,7 +81,7 @@ def test_report_lists_tables_and_acceptance(quick):
 
 
 # ----------------------------------------------------------------------------------------------------
-# Acceptance (issue 3) on the shortened run.
+# Acceptance on the shortened run.
 # ----------------------------------------------------------------------------------------------------
 
 
@@ -181,3 +181,17 @@ def test_convergence_and_settling_definitions():
     assert settling_time(t, err, 0.5, 1.0, 0.01) == 0.0
     rr = running_rmse(np.array([3.0, 4.0]))
     np.testing.assert_allclose(rr, [3.0, np.sqrt(12.5)])
+
+
+def test_rmse_against_the_pcrlb_on_the_shortened_run(quick):
+    """On the filters' own model (4 runs) the EKF and UKF attain the bound (speed and T_L ratios within
+    15 % of 1; measured 1.012, 1.015); on A's real plant the EKF meets the 1.5x target (measured speed
+    1.14, T_L 0.62: the real load torque does not random-walk, so the filter beats the model's bound)."""
+    out, summary = quick
+    b = summary["bounds"]
+    for kind in ("ekf", "ukf"):
+        for s in ("omega_m", "T_L"):
+            assert 0.85 < b["A_model"][kind]["ratio"][s] < 1.15, (kind, s, b["A_model"][kind]["ratio"][s])
+            assert b["A_plant"][kind]["ratio"][s] < 1.5
+    assert summary["acceptance"]["A_pcrlb_ratio"]["pass"]
+    assert (out / "fig_pcrlb.png").stat().st_size > 10_000
