@@ -54,7 +54,7 @@ class FilterBase:
 
     def __init__(self, motor: MotorParams | dict | None = None, *, j_eqv: float | None = None,
                  c_v: float | None = None, Q=None, R=None, ts: float = 1e-3, discretisation: str = "rk4",
-                 x0=None, P0=None):
+                 x0=None, P0=None, health=None, speed_ref: float | None = None):
         o = self._owner
         d = DrivetrainParams.paper()
         self.motor = MotorParams.paper() if motor is None else from_mapping(MotorParams, motor, f"{o}.motor")
@@ -73,6 +73,18 @@ class FilterBase:
         self._x0 = _matrix(DEFAULT_X0 if x0 is None else x0, (N_X,), "x0", o, pd=False)
         self._P0 = _matrix(DEFAULT_P0 if P0 is None else P0, (N_X, N_X), "P0", o, pd=True)
         self._work = self._new_work()
+        self._health = None
+        if health is not None:
+            from railgym.estimation.health import LIMITS_SIZE
+
+            lim = np.array(health, dtype=np.float64)
+            if lim.shape != (LIMITS_SIZE,) or not np.all(np.isfinite(lim)):
+                raise ValueError(f"{o}.health must be a finite limits array of shape ({LIMITS_SIZE},) "
+                                 f"(railgym.estimation.health.default_limits), got shape {lim.shape}")
+            self._health = lim
+        if speed_ref is not None and not isinstance(speed_ref, (int, float, np.floating, np.integer)):
+            raise ValueError(f"{o}.speed_ref must be a number [rad/s] or None, got {speed_ref!r}")
+        self.speed_ref = math.nan if speed_ref is None else float(speed_ref)
         self.reset()
 
     @classmethod
@@ -104,6 +116,11 @@ class FilterBase:
         self._diag[1] = float(np.trace(self._P))
         self._recoveries = 0
         self._steps = 0
+        self._resets = 0
+        if self._health is not None:
+            from railgym.estimation.health import new_monitor
+
+            self._monitor = new_monitor()
 
     def step(self, u_ab, z) -> np.ndarray:
         """Predict over one sample with the voltage ``u_ab`` = [u_sa, u_sb] [V] held, then update with the
@@ -112,15 +129,23 @@ class FilterBase:
         za, zb = self._pair(z, "z")
         self._recoveries += self._step(ua, ub, za, zb)
         self._steps += 1
+        if self._health is not None:
+            from railgym.estimation.health import health_step_kernel
+
+            self._resets += int(health_step_kernel(self._x, self._P, za, zb, self._diag[0], self._monitor,
+                                                   self._health, self._P0, self.speed_ref))
         return self._x.copy()
 
-    def run(self, u_seq, z_seq, *, return_covariance: bool = False, return_diagnostics: bool = False):
+    def run(self, u_seq, z_seq, *, return_covariance: bool = False, return_diagnostics: bool = False,
+            return_health: bool = False, speed_ref_seq=None):
         """Filter a recorded sequence in one compiled call, continuing from the current estimate.
 
         ``u_seq`` (n, 2): the voltage held over each sample; ``z_seq`` (n, 2): the currents measured at
         each sample's end. Returns ``x_hat_seq`` (n, 6); with ``return_covariance`` also the diagonal of
         P per step (n, 6), with ``return_diagnostics`` also the per-step diagnostics (n, 4) (as a tuple,
-        in that order).
+        in that order). With a health monitor (``health=``): ``return_health`` adds the per-step
+        (n, 4) record ``[reset, healthy, windowed NIS, its 95 % verdict]``, and ``speed_ref_seq`` (n,)
+        [rad/s] gives the speed reference per step (default: ``speed_ref`` throughout).
         """
         o = self._owner
         u = np.ascontiguousarray(u_seq, dtype=np.float64)
@@ -134,13 +159,34 @@ class FilterBase:
         x_hat = np.empty((n, N_X))
         p_diag = np.empty((n if return_covariance else 0, N_X))
         diag = np.empty((n if return_diagnostics else 0, 4))
-        self._recoveries += self._run(u, z, x_hat, p_diag, diag)
+        if self._health is None:
+            if return_health or speed_ref_seq is not None:
+                raise ValueError(f"{o}.run: return_health and speed_ref_seq need a health monitor (health=)")
+            self._recoveries += self._run(u, z, x_hat, p_diag, diag)
+        else:
+            from railgym.estimation._health_run import filter_health_run_kernel
+
+            if speed_ref_seq is None:
+                sref = np.full(n, self.speed_ref)
+            else:
+                sref = np.ascontiguousarray(speed_ref_seq, dtype=np.float64)
+                if sref.shape != (n,):
+                    raise ValueError(f"{o}.run: speed_ref_seq must have shape ({n},), got {sref.shape}")
+            hseq = np.empty((n if return_health else 0, 4))
+            rec, resets = filter_health_run_kernel(*self._health_args(), self._x, self._P, u, z, self._m, self._Q,
+                                                   self._R, self._ts, self._disc, *self._health_ukf_args(),
+                                                   self._monitor, self._health, self._P0, sref, x_hat, p_diag,
+                                                   diag, hseq, self._diag)
+            self._recoveries += rec
+            self._resets += resets
         self._steps += n
         out = (x_hat,)
         if return_covariance:
             out += (p_diag,)
         if return_diagnostics:
             out += (diag,)
+        if return_health:
+            out += (hseq,)
         return out[0] if len(out) == 1 else out
 
     def adhesion_force(self, drivetrain: DrivetrainParams | None = None) -> AdhesionEstimate:
@@ -194,12 +240,31 @@ class FilterBase:
         return self._steps
 
     @property
+    def resets(self) -> int:
+        """Number of re-initialisations by the health monitor since the last ``reset()`` (0 without one)."""
+        return self._resets
+
+    def _health_args(self) -> tuple:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _health_ukf_args(self) -> tuple:
+        return (np.zeros(3), False)
+
+    @property
     def diagnostics(self) -> dict[str, float]:
         """The last step's diagnostics: normalised innovation squared, trace(P), whether it recovered,
-        log-likelihood of the innovation."""
+        log-likelihood of the innovation; with a health monitor also the reset count, the health flag,
+        the windowed NIS and its 95 % verdict."""
         d = self._diag
-        return {"nis": float(d[0]), "trace_p": float(d[1]), "recovered": bool(d[2] > 0.5),
-                "log_likelihood": float(d[3])}
+        out = {"nis": float(d[0]), "trace_p": float(d[1]), "recovered": bool(d[2] > 0.5),
+               "log_likelihood": float(d[3])}
+        if self._health is not None:
+            from railgym.estimation.health import MS_HEALTHY, MS_NIS_OK, MS_NIS_WINDOW
+
+            mon = self._monitor
+            out.update({"resets": self._resets, "healthy": bool(mon[MS_HEALTHY] > 0.5),
+                        "nis_window": float(mon[MS_NIS_WINDOW]), "nis_window_ok": bool(mon[MS_NIS_OK] > 0.5)})
+        return out
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -207,4 +272,4 @@ class FilterBase:
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(discretisation={self.discretisation!r}, ts={self._ts}, "
-                f"steps={self._steps}, recoveries={self._recoveries})")
+                f"steps={self._steps}, recoveries={self._recoveries}, resets={self._resets})")

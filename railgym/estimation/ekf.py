@@ -238,3 +238,6 @@ class EKF(FilterBase):
     def _run(self, u, z, x_hat, p_diag, diag) -> int:
         return ekf_run_kernel(self._x, self._P, u, z, self._m, self._Q, self._R, self._ts, self._disc, x_hat,
                               p_diag, diag, self._diag)
+
+    def _health_args(self) -> tuple:
+        return (1,)

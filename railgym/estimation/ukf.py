@@ -307,3 +307,9 @@ class UKF(FilterBase):
     def _run(self, u, z, x_hat, p_diag, diag) -> int:
         return ukf_run_kernel(self._x, self._P, u, z, self._m, self._Q, self._R, self._ts, self._disc, self.alpha,
                               self.beta, self.kappa, self.redraw_sigma_points, x_hat, p_diag, diag, self._diag)
+
+    def _health_args(self) -> tuple:
+        return (2,)
+
+    def _health_ukf_args(self) -> tuple:
+        return (np.array([self.alpha, self.beta, self.kappa]), self.redraw_sigma_points)

@@ -30,6 +30,7 @@ FIGURES = {
     "figC_running_rmse.png": "Figs 27-30 and Table 3: running RMSE over time, run times",
     "figD_robustness.png": "D: RMSE after 0.5 s with R_r, R_s, J_eqv off by +-20 %",
     "fig_pcrlb.png": "EKF and UKF RMSE over Monte Carlo runs against sqrt(PCRLB), speed and load torque",
+    "fig_sweep.png": "Divergence sweep: time to converge and resets per R_r, R_s mismatch, filter and start",
 }
 C_TRUE, C_EKF, C_UKF, C_EULER = "k", "tab:blue", "tab:orange", "tab:red"
 SEG_COLORS = {"dry": "tab:red", "wet": "tab:blue", "low": "tab:green", "very_low": "tab:purple"}
@@ -398,8 +399,44 @@ def fig_pcrlb(out: Path, bounds: dict) -> None:
     plt.close(fig)
 
 
+def fig_sweep(out: Path, sweep: dict) -> None:
+    """One panel per filter and start: the worst time to converge (colour) and the number of resets (text)
+    over the R_r x R_s grid."""
+    import matplotlib.pyplot as plt
+
+    runs = sweep["runs"]
+    filters = sorted({r["filter"] for r in runs}, key=("ekf", "ukf", "ukf_redraw").index)
+    rr = sorted({r["r_r_factor"] for r in runs})
+    rs = sorted({r["r_s_factor"] for r in runs})
+    fig, ax = plt.subplots(len(filters), 2, figsize=(12, 2.6 * len(filters) + 0.6), layout="constrained",
+                           squeeze=False)
+    im = None
+    for i, kind in enumerate(filters):
+        for j, start in enumerate(("cold", "warm")):
+            grid = np.full((len(rs), len(rr)), np.nan)
+            a = ax[i, j]
+            for r in runs:
+                if r["filter"] != kind or r["start"] != start:
+                    continue
+                y, x = rs.index(r["r_s_factor"]), rr.index(r["r_r_factor"])
+                v = r["time_to_converge_s"]
+                grid[y, x] = 2.0 if v is None else v
+                a.text(x, y, str(r["resets"]), ha="center", va="center", fontsize=7,
+                       color="w" if r["diverged_too_long"] else "k")
+            im = a.imshow(grid, origin="lower", aspect="auto", vmin=0.0, vmax=1.0, cmap="viridis")
+            a.set_xticks(range(len(rr)), [f"{v:.2f}" for v in rr], fontsize=7)
+            a.set_yticks(range(len(rs)), [f"{v:.2f}" for v in rs], fontsize=7)
+            a.set(title=f"{kind.upper().replace('_', ' ')}, {start} start", xlabel="R_r factor", ylabel="R_s factor")
+    fig.colorbar(im, ax=ax, label="worst time to converge after start / reset [s] (numbers: resets)")
+    fig.suptitle(f"Divergence sweep with the health monitor: {sweep['n_runs']} runs, "
+                 f"{sweep['not_converged_within_1s']} not converged within 1 s, "
+                 f"{sweep['diverged_over_0.5s']} diverged > 0.5 s")
+    save_figure(fig, out / "fig_sweep.png")
+    plt.close(fig)
+
+
 def write_figures(out: Path, pre, cfg, ac: dict, steps: dict, b: dict, d: dict, summary_c: dict | None = None,
-                  bounds: dict | None = None) -> dict:
+                  bounds: dict | None = None, sweep: dict | None = None) -> dict:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -418,7 +455,11 @@ def write_figures(out: Path, pre, cfg, ac: dict, steps: dict, b: dict, d: dict, 
     fig_robustness(out, d)
     if bounds is not None:
         fig_pcrlb(out, bounds)
-    return {k: v for k, v in FIGURES.items() if bounds is not None or k != "fig_pcrlb.png"}
+    if sweep is not None:
+        fig_sweep(out, sweep)
+    skip = {"fig_pcrlb.png"} if bounds is None else set()
+    skip |= {"fig_sweep.png"} if sweep is None else set()
+    return {k: v for k, v in FIGURES.items() if k not in skip}
 
 
 def _cols(prefix: str, m: np.ndarray) -> dict:

@@ -60,6 +60,20 @@ def acceptance(summary: dict) -> dict:
     return out
 
 
+def sweep_acceptance(sw: dict) -> dict:
+    """The divergence sweep's targets: every run converged within 1 s of its start and of each reset,
+    none diverged for more than 0.5 s."""
+    def check(value, limit, unit, definition):
+        return {"value": value, "limit": limit, "pass": bool(value is not None and value <= limit), "unit": unit,
+                "definition": definition, "target": True}
+
+    return {"sweep_time_to_converge": check(sw["worst_time_to_converge_s"], 1.0, "s",
+                                            f"worst time to converge after the start or a reset, {sw['n_runs']} "
+                                            "runs (R_r, R_s -30..+30 %, cold and warm, health monitor on)"),
+            "sweep_diverged": check(sw["worst_longest_diverged_s"], 0.5, "s",
+                                    "longest diverged stretch of any run of the sweep")}
+
+
 def _fmt(v, spec=".3g"):
     return "n/a" if v is None else format(v, spec)
 
@@ -111,6 +125,16 @@ def report(summary: dict) -> str:
             e, u, sb = c["ekf"]["ratio"], c["ukf"]["ratio"], c["sqrt_pcrlb_converged"]
             lines.append(f"| {case} | {c['n_runs']} | {e['omega_m']:.3f} | {e['T_L']:.3f} | {u['omega_m']:.3f} | "
                          f"{u['T_L']:.3f} | {sb['omega_m']:.3g} | {sb['T_L']:.3g} |")
+    if "sweep" in summary:
+        sw, nb = summary["sweep"], summary["sweep"]["without_health"]
+        lines += ["", f"### Divergence sweep: {sw['n_runs']} runs, {sw['duration_s']:g} s of A's inputs "
+                  "(R_r, R_s -30..+30 %, cold / warm, EKF / UKF / UKF redraw)", "",
+                  "| | runs | not converged within 1 s | diverged > 0.5 s | worst time to converge [s] | "
+                  "longest diverged [s] | runs with resets | resets |", "|---|---|---|---|---|---|---|---|"]
+        for name, r in (("health monitor", sw), ("EKF without it", nb)):
+            lines.append(f"| {name} | {r['n_runs']} | {r['not_converged_within_1s']} | {r['diverged_over_0.5s']} | "
+                         f"{_fmt(r['worst_time_to_converge_s'])} | {r['worst_longest_diverged_s']:.3g} | "
+                         f"{r['runs_with_resets']} | {r['total_resets']} |")
     eb = a["euler_bias"]
     lines += ["", f"Euler as printed: mean error after 0.5 s T_L {eb['T_L_nm']:+.1f} N m, speed "
                   f"{eb['omega_m_rad_s']:+.2f} rad/s (rk4: {eb['rk4_T_L_nm']:+.3f} N m, "

@@ -65,7 +65,8 @@ from railgym.experiments.estimator_metrics import (
     state_metrics,
     truth_matrix,
 )
-from railgym.experiments.estimator_report import B_SPEED_LIMIT, acceptance, report
+from railgym.experiments.estimator_report import B_SPEED_LIMIT, acceptance, report, sweep_acceptance
+from railgym.experiments.estimator_sweep import run_sweep
 from railgym.experiments.low_speed import RollerRig, run_low_speed
 from railgym.physics.rail import RailSchedule
 from railgym.physics.simulation import Simulator
@@ -90,6 +91,9 @@ class Config:
     repeats: int = 3
     bound_runs_a: int = 20  # Monte Carlo runs of the PCRLB comparison on A (model and plant)
     bound_runs_b: int = 4  # closed-loop runs of B for the PCRLB comparison
+    sweep_s: float = 8.0  # the divergence sweep: seconds of A's inputs per run
+    sweep_level_s: float = 2.0  # the mismatch-limited level: RMS error of the warm run over its last seconds
+    sweep_full: bool = True  # all 390 runs (False: a 24-run subset)
 
     @property
     def a_duration(self) -> float:
@@ -98,7 +102,8 @@ class Config:
 
 FULL = Config()
 QUICK = Config(segment_s=2.0, steps_segment_s=1.0, b_duration=4.0, b_steps=((0.0, 6.0), (2.0, -6.0)),
-               filterpy_steps=500, repeats=1, bound_runs_a=4, bound_runs_b=1)
+               filterpy_steps=500, repeats=1, bound_runs_a=4, bound_runs_b=1, sweep_s=3.0, sweep_level_s=1.0,
+               sweep_full=False)
 
 
 def a_schedule(cfg: Config) -> RailSchedule:
@@ -331,6 +336,20 @@ def experiment_d(pre, a: dict, b: dict) -> dict:
     return out
 
 
+def experiment_sweep(pre, cfg: Config, ac: dict) -> dict:
+    """The divergence sweep (``estimator_sweep``) on A's inputs with the health monitor; the same for the
+    EKF alone without it, for the record. ``cfg.sweep_full`` False: EKF and UKF, R_r 0.7 / 1.0 / 1.3,
+    R_s 0.7 / 1.3 (24 runs)."""
+    u, z, truth = ac["run"]["u"], ac["run"]["z"], ac["truth"]
+    sub = {} if cfg.sweep_full else {"filters": ("ekf", "ukf"), "r_r_factors": (0.7, 1.0, 1.3),
+                                     "r_s_factors": (0.7, 1.3)}
+    out = run_sweep(pre, u, z, truth, cfg.sweep_s, level_s=cfg.sweep_level_s, **sub)
+    base = dict(sub, filters=("ekf",))
+    out["without_health"] = run_sweep(pre, u, z, truth, cfg.sweep_s, level_s=cfg.sweep_level_s, with_health=False,
+                                      **base)
+    return out
+
+
 # ----------------------------------------------------------------------------------------------------
 # Summary, acceptance, report, run.
 # ----------------------------------------------------------------------------------------------------
@@ -413,12 +432,16 @@ def run(out="out/estimators", *, quick: bool = False, figures: bool = True, csv:
     b = timed("B", experiment_b, pre, cfg)
     d = timed("D", experiment_d, pre, ac, b)
     bounds = timed("bounds", run_bounds, pre, cfg, ac, b, cfg.bound_runs_a, cfg.bound_runs_b, NOISE_SEED_B + 1)
+    sweep = timed("sweep", experiment_sweep, pre, cfg, ac)
     summary = build_summary(pre, cfg, ac, steps, b, d, bounds)
+    summary["sweep"] = {k: v for k, v in sweep.items() if k != "runs"}
+    summary["sweep"]["without_health"] = {k: v for k, v in sweep["without_health"].items() if k != "runs"}
+    summary["acceptance"].update(sweep_acceptance(summary["sweep"]))
     if csv:
         summary["csv"] = timed("csv", estimator_figures.write_csvs, out, ac, steps, b, d)
     if figures:
         summary["figures"] = timed("figures", estimator_figures.write_figures, out, pre, cfg, ac, steps, b, d,
-                                   summary["C"], bounds)
+                                   summary["C"], bounds, sweep)
     summary["stage_wall_s"] = clock
     summary["wall_time_s"] = time.perf_counter() - t_start
     write_json(out / "summary.json", summary)
@@ -426,4 +449,4 @@ def run(out="out/estimators", *, quick: bool = False, figures: bool = True, csv:
 
 
 __all__ = ["run", "report", "acceptance", "Config", "FULL", "QUICK", "experiment_a_c", "experiment_a_steps",
-           "experiment_b", "experiment_d"]
+           "experiment_b", "experiment_d", "experiment_sweep"]
