@@ -7,6 +7,9 @@ the estimated load torque, and the current sensors.
 * ``railgym.estimation.model``: the six-state model ``f(x, u)`` and its Jacobian, RK4 or Euler.
 * ``adhesion_force_estimate``: F_a = n_i T_L / (2 r), eq. (18), with its standard deviation.
 * ``CurrentSensor``, ``current_sensor_kernel``: noisy, offset, quantised stator currents.
+* ``railgym.estimation.health``: divergence detection and re-initialisation (``health_step_kernel``).
+* ``railgym.estimation.consistency``: NEES / NIS Monte Carlo tests; ``railgym.estimation.pcrlb``: the
+  posterior Cramér-Rao bound.
 """
 
 from railgym.estimation._filter import DEFAULT_P0, DEFAULT_X0, PAPER_Q, PAPER_R
@@ -19,6 +22,7 @@ from railgym.estimation.ekf import (
     ekf_step_kernel,
     ekf_step_work_kernel,
 )
+from railgym.estimation.health import default_limits, health_step_kernel, new_monitor, preset_limits
 from railgym.estimation.model import DISCRETISATIONS, STATE_NAMES, STATE_UNITS, transition, transition_jacobian
 from railgym.estimation.sensors import CurrentSensor, current_sensor_kernel, draw_current_noise
 from railgym.estimation.ukf import (
@@ -40,4 +44,5 @@ __all__ = [
     "ukf_run_kernel",
     "AdhesionEstimate", "adhesion_force", "adhesion_force_estimate", "adhesion_kernel",
     "CurrentSensor", "current_sensor_kernel", "draw_current_noise",
+    "health_step_kernel", "default_limits", "preset_limits", "new_monitor",
 ]

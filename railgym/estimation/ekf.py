@@ -217,7 +217,14 @@ class EKF(FilterBase):
     x0 : ndarray (6,), optional
         Initial estimate (default ``DEFAULT_X0``, all zero).
     P0 : ndarray (6, 6), optional
-        Initial covariance (default ``DEFAULT_P0``).
+        Initial covariance (default ``DEFAULT_P0``); also the covariance after a health reset.
+    health : ndarray, optional
+        Limits of the health monitor (``railgym.estimation.health.default_limits`` or ``preset_limits``):
+        after every step it checks the state bounds, trace(P) and the windowed NIS and re-initialises the
+        filter when it is lost; counted in ``resets`` and reported in ``diagnostics`` and
+        ``run(..., return_health=True)``. Default None: no monitor.
+    speed_ref : float, optional
+        The speed [rad/s] a re-initialisation uses when no trusted estimate exists (default: none, 0).
 
     >>> import numpy as np
     >>> f = EKF()

@@ -390,7 +390,7 @@ def fig_pcrlb(out: Path, bounds: dict) -> None:
             for kind, colr in (("ekf", C_EKF), ("ukf", C_UKF)):
                 r = c[kind]["ratio"][("omega_m", "T_L")[col]]
                 a.semilogy(c["t"], c[kind]["rmse_t"][:, j], color=colr, lw=0.8, alpha=0.85,
-                           label=f"{kind.upper()} RMSE (ratio after 0.5 s {r:.2f})")
+                           label=f"{kind.upper()} RMSE (ratio {r:.2f})")
             a.set(title=f"{titles[case]}: {lab}", xlabel="t [s]")
             a.legend(fontsize=7)
     fig.suptitle("RMSE over Monte Carlo runs vs the posterior Cramer-Rao bound")

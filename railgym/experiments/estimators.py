@@ -32,17 +32,24 @@ sample-average truth (``estimator_metrics``).
   acts, so J_eqv errors only show where the speed changes (open loop: the mismatched estimate does not
   feed back into the drive there). On A's inputs the filters start warm (``experiment_d``).
 
+Also: **the PCRLB comparison** (``estimator_bounds``: RMSE over Monte Carlo runs against the posterior
+Cramér-Rao bound on A, on the filters' own model and on the real plant, and on B's loop) and **the
+divergence sweep** (``estimator_sweep``: 390 runs, R_r and R_s of the model -30..+30 %, cold and warm,
+EKF / UKF / UKF with redrawn sigma points, all with the health monitor; the EKF also without it).
+
 Output in ``out``: the figures of ``estimator_figures.FIGURES`` (PNG), CSV trajectories
 (``A_C_supply_run.csv``: inputs, truth, EKF / UKF / Euler-EKF estimates; ``A_torque_steps.csv``;
 ``B_low_speed.csv``; ``C_running_rmse.csv``, every 10 ms; ``D_robustness.csv``, one row per case) and
 ``summary.json``: per experiment ("A" ... "D") and estimator ("ekf", "ukf"; D nests its cases) and state
 (``estimator_metrics.STATES``) "rmse", "rmse_converged", "convergence_time_s" and the rest of
 ``estimator_metrics.state_metrics``; each estimator's "runtime_s"; C's "filterpy_ekf" / "filterpy_ukf"
-run times; the "acceptance" block (``estimator_report.acceptance``).
+run times; "bounds" (per case and filter the RMSE / sqrt(PCRLB) ratios); "sweep" (totals; per-run records
+are in the figure); the "acceptance" block (``estimator_report.acceptance``).
 
-Wall time on the 2-core machine this was built on, kernels cached: about 35-40 s (A + C 11 s, most of it
-filterpy's UKF at about 250 us per step; B 4-5 s, the stiff low-speed creep needs about 200 RK4 substeps
-per sample; D 5 s; figures 11-15 s). A cold numba cache adds about 15-20 s.
+Wall time on a 2-vCPU x86_64 VM shared with other jobs, kernels cached: about 4 min (A + C 40 s, most of
+it filterpy's UKF; B 11 s, the stiff low-speed creep needs about 200 RK4 substeps per sample; D 19 s; the
+PCRLB comparison 85 s, mostly B's four closed-loop runs; the sweep 36 s; figures 37 s). A cold numba cache
+adds about a minute.
 """
 
 from __future__ import annotations

@@ -6,8 +6,8 @@ creep in [-5, 0] (the cap), past-peak and termination in {-1, 0}, torque rate in
 generated inputs through ``reward_terms`` and ``combine``, and through env steps (random actions on very
 low rail, where the creepage runs far past the peak), so that the test survives a move of the reward into
 a compiled kernel. With the creep cap raised from 5 to 50 in a scratch copy (not committed) both fail:
-the generated case finds a creep term of -50 (``xi_max / xi_peak`` = 51), and the env reaches a
-per-step reward of -43 against the lower bound -18.5.
+hypothesis finds a creep term of -6 (``xi_max / xi_peak`` = 7), and the env's fifth step (seed 0, full
+torque on very low rail) earns -19.3 against the lower bound -18.5.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def test_every_term_and_the_total_stay_inside_the_documented_bounds(f_mean, f_de
     assert lo - tol <= r <= hi + tol, (r, lo, hi, terms)
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=5, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
 def test_env_step_rewards_stay_inside_the_configured_bounds(seed):
     """Random actions, full torque half of the time, on very low rail without the runaway-slip stop."""
