@@ -72,9 +72,10 @@ def expected_valid(name: str, value, options: dict):
         if not is_real_number(value) or not 1e-4 <= value <= 1.0:
             return False
         ratio = float(value) / SAMPLE_PERIOD[options.get("preset", "traction")]
-        # a whole multiple to the precision of the number's type (np.float32 holds 7 digits)
-        precision = float(np.finfo(type(value)).eps) if isinstance(value, np.floating) else 1e-15
-        if abs(ratio - round(ratio)) <= 2 * precision * ratio and round(ratio) >= 1:
+        if isinstance(value, np.floating) and np.finfo(type(value)).eps > 1e-12:
+            # np.float32(0.01) is 0.01 to 7 digits only: accepting it as 20 samples or refusing it are both fine
+            return None if abs(ratio - round(ratio)) < 1e-5 * ratio else False
+        if abs(ratio - round(ratio)) < 1e-12 * ratio and round(ratio) >= 1:
             return True
         return None if abs(ratio - round(ratio)) < 1e-6 * ratio else False
     if name == "reward":
