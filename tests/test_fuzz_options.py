@@ -170,3 +170,11 @@ def test_unknown_and_misspelt_options_are_named():
         ReAdhesionEnv(reward={"tracton": 1.0})
     with pytest.raises(ValueError, match=r"reward: RewardWeights.creep must be a finite number, got '1'"):
         ReAdhesionEnv(reward={"creep": "1"})
+
+
+@pytest.mark.parametrize("name", sorted(valid_option) + ["control_period"])
+def test_huge_values_give_short_messages_naming_the_option(name):
+    for huge in ("x" * 100_000, list(range(100_000)), {str(i): i for i in range(10_000)}, 10**3000):
+        with pytest.raises((ValueError, TypeError)) as err:
+            ReAdhesionEnv(**{name: huge})
+        assert name in str(err.value) and len(str(err.value)) < 1000, (name, len(str(err.value)))
