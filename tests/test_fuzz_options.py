@@ -72,9 +72,10 @@ def expected_valid(name: str, value, options: dict):
         if not is_real_number(value) or not 1e-4 <= value <= 1.0:
             return False
         ratio = float(value) / SAMPLE_PERIOD[options.get("preset", "traction")]
-        # a whole multiple to the precision of the number's type (np.float32 holds 7 digits)
-        precision = float(np.finfo(type(value)).eps) if isinstance(value, np.floating) else 1e-15
-        if abs(ratio - round(ratio)) <= 2 * precision * ratio and round(ratio) >= 1:
+        if isinstance(value, np.floating) and np.finfo(type(value)).eps > 1e-12:
+            # np.float32(0.01) is 0.01 to 7 digits only: accepting it as 20 samples or refusing it are both fine
+            return None if abs(ratio - round(ratio)) < 1e-5 * ratio else False
+        if abs(ratio - round(ratio)) < 1e-12 * ratio and round(ratio) >= 1:
             return True
         return None if abs(ratio - round(ratio)) < 1e-6 * ratio else False
     if name == "reward":
@@ -169,3 +170,11 @@ def test_unknown_and_misspelt_options_are_named():
         ReAdhesionEnv(reward={"tracton": 1.0})
     with pytest.raises(ValueError, match=r"reward: RewardWeights.creep must be a finite number, got '1'"):
         ReAdhesionEnv(reward={"creep": "1"})
+
+
+@pytest.mark.parametrize("name", sorted(valid_option) + ["control_period"])
+def test_huge_values_give_short_messages_naming_the_option(name):
+    for huge in ("x" * 100_000, list(range(100_000)), {str(i): i for i in range(10_000)}, 10**3000):
+        with pytest.raises((ValueError, TypeError)) as err:
+            ReAdhesionEnv(**{name: huge})
+        assert name in str(err.value) and len(str(err.value)) < 1000, (name, len(str(err.value)))

@@ -29,6 +29,8 @@ FIGURES = {
     "figC_errors.png": "Figs 23-26: EKF and UKF estimation errors (|e|, log-log)",
     "figC_running_rmse.png": "Figs 27-30 and Table 3: running RMSE over time, run times",
     "figD_robustness.png": "D: RMSE after 0.5 s with R_r, R_s, J_eqv off by +-20 %",
+    "fig_pcrlb.png": "EKF and UKF RMSE over Monte Carlo runs against sqrt(PCRLB), speed and load torque",
+    "fig_sweep.png": "Divergence sweep: time to converge and resets per R_r, R_s mismatch, filter and start",
 }
 C_TRUE, C_EKF, C_UKF, C_EULER = "k", "tab:blue", "tab:orange", "tab:red"
 SEG_COLORS = {"dry": "tab:red", "wet": "tab:blue", "low": "tab:green", "very_low": "tab:purple"}
@@ -372,8 +374,69 @@ def fig_robustness(out: Path, d: dict) -> None:
     plt.close(fig)
 
 
-def write_figures(out: Path, pre, cfg, ac: dict, steps: dict, b: dict, d: dict, summary_c: dict | None = None
-                  ) -> dict:
+def fig_pcrlb(out: Path, bounds: dict) -> None:
+    """Per case (rows): RMSE over the Monte Carlo runs of speed and T_L against sqrt(PCRLB), log scale."""
+    import matplotlib.pyplot as plt
+
+    titles = {"A_model": "A, filters' own model (truth = model)", "A_plant": "A, real plant, cold start",
+              "B_plant": "B, low-speed loop, real plant (ratio: steady parts)"}
+    cases = [c for c in ("A_model", "A_plant", "B_plant") if c in bounds]
+    fig, ax = plt.subplots(len(cases), 2, figsize=(12, 3.2 * len(cases)), layout="constrained", squeeze=False)
+    for row, case in enumerate(cases):
+        c = bounds[case]
+        for col, (j, lab) in enumerate(((4, "omega_m [rad/s]"), (5, "T_L [N m]"))):
+            a = ax[row, col]
+            a.semilogy(c["t"], c["sqrt_bound"][:, j], color="k", lw=1.5, label="sqrt(PCRLB)")
+            for kind, colr in (("ekf", C_EKF), ("ukf", C_UKF)):
+                r = c[kind]["ratio"][("omega_m", "T_L")[col]]
+                a.semilogy(c["t"], c[kind]["rmse_t"][:, j], color=colr, lw=0.8, alpha=0.85,
+                           label=f"{kind.upper()} RMSE (ratio {r:.2f})")
+            a.set(title=f"{titles[case]}: {lab}", xlabel="t [s]")
+            a.legend(fontsize=7)
+    fig.suptitle("RMSE over Monte Carlo runs vs the posterior Cramer-Rao bound")
+    _grid(ax.ravel())
+    save_figure(fig, out / "fig_pcrlb.png")
+    plt.close(fig)
+
+
+def fig_sweep(out: Path, sweep: dict) -> None:
+    """One panel per filter and start: the worst time to converge (colour) and the number of resets (text)
+    over the R_r x R_s grid."""
+    import matplotlib.pyplot as plt
+
+    runs = sweep["runs"]
+    filters = sorted({r["filter"] for r in runs}, key=("ekf", "ukf", "ukf_redraw").index)
+    rr = sorted({r["r_r_factor"] for r in runs})
+    rs = sorted({r["r_s_factor"] for r in runs})
+    fig, ax = plt.subplots(len(filters), 2, figsize=(12, 2.6 * len(filters) + 0.6), layout="constrained",
+                           squeeze=False)
+    im = None
+    for i, kind in enumerate(filters):
+        for j, start in enumerate(("cold", "warm")):
+            grid = np.full((len(rs), len(rr)), np.nan)
+            a = ax[i, j]
+            for r in runs:
+                if r["filter"] != kind or r["start"] != start:
+                    continue
+                y, x = rs.index(r["r_s_factor"]), rr.index(r["r_r_factor"])
+                v = r["time_to_converge_s"]
+                grid[y, x] = 2.0 if v is None else v
+                a.text(x, y, str(r["resets"]), ha="center", va="center", fontsize=7,
+                       color="w" if r["diverged_too_long"] else "k")
+            im = a.imshow(grid, origin="lower", aspect="auto", vmin=0.0, vmax=1.0, cmap="viridis")
+            a.set_xticks(range(len(rr)), [f"{v:.2f}" for v in rr], fontsize=7)
+            a.set_yticks(range(len(rs)), [f"{v:.2f}" for v in rs], fontsize=7)
+            a.set(title=f"{kind.upper().replace('_', ' ')}, {start} start", xlabel="R_r factor", ylabel="R_s factor")
+    fig.colorbar(im, ax=ax, label="worst time to converge after start / reset [s] (numbers: resets)")
+    fig.suptitle(f"Divergence sweep with the health monitor: {sweep['n_runs']} runs, "
+                 f"{sweep['not_converged_within_1s']} not converged within 1 s, "
+                 f"{sweep['diverged_over_0.5s']} diverged > 0.5 s")
+    save_figure(fig, out / "fig_sweep.png")
+    plt.close(fig)
+
+
+def write_figures(out: Path, pre, cfg, ac: dict, steps: dict, b: dict, d: dict, summary_c: dict | None = None,
+                  bounds: dict | None = None, sweep: dict | None = None) -> dict:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -390,7 +453,13 @@ def write_figures(out: Path, pre, cfg, ac: dict, steps: dict, b: dict, d: dict, 
     fig_low_speed(out, b)
     fig_c(out, ac, summary_c)
     fig_robustness(out, d)
-    return FIGURES
+    if bounds is not None:
+        fig_pcrlb(out, bounds)
+    if sweep is not None:
+        fig_sweep(out, sweep)
+    skip = {"fig_pcrlb.png"} if bounds is None else set()
+    skip |= {"fig_sweep.png"} if sweep is None else set()
+    return {k: v for k, v in FIGURES.items() if k not in skip}
 
 
 def _cols(prefix: str, m: np.ndarray) -> dict:

@@ -32,17 +32,24 @@ sample-average truth (``estimator_metrics``).
   acts, so J_eqv errors only show where the speed changes (open loop: the mismatched estimate does not
   feed back into the drive there). On A's inputs the filters start warm (``experiment_d``).
 
+Also: **the PCRLB comparison** (``estimator_bounds``: RMSE over Monte Carlo runs against the posterior
+Cramér-Rao bound on A, on the filters' own model and on the real plant, and on B's loop) and **the
+divergence sweep** (``estimator_sweep``: 390 runs, R_r and R_s of the model -30..+30 %, cold and warm,
+EKF / UKF / UKF with redrawn sigma points, all with the health monitor; the EKF also without it).
+
 Output in ``out``: the figures of ``estimator_figures.FIGURES`` (PNG), CSV trajectories
 (``A_C_supply_run.csv``: inputs, truth, EKF / UKF / Euler-EKF estimates; ``A_torque_steps.csv``;
 ``B_low_speed.csv``; ``C_running_rmse.csv``, every 10 ms; ``D_robustness.csv``, one row per case) and
 ``summary.json``: per experiment ("A" ... "D") and estimator ("ekf", "ukf"; D nests its cases) and state
 (``estimator_metrics.STATES``) "rmse", "rmse_converged", "convergence_time_s" and the rest of
 ``estimator_metrics.state_metrics``; each estimator's "runtime_s"; C's "filterpy_ekf" / "filterpy_ukf"
-run times; the "acceptance" block (``estimator_report.acceptance``).
+run times; "bounds" (per case and filter the RMSE / sqrt(PCRLB) ratios); "sweep" (totals; per-run records
+are in the figure); the "acceptance" block (``estimator_report.acceptance``).
 
-Wall time on the 2-core machine this was built on, kernels cached: about 35-40 s (A + C 11 s, most of it
-filterpy's UKF at about 250 us per step; B 4-5 s, the stiff low-speed creep needs about 200 RK4 substeps
-per sample; D 5 s; figures 11-15 s). A cold numba cache adds about 15-20 s.
+Wall time on a 2-vCPU x86_64 VM shared with other jobs, kernels cached: about 4 min (A + C 40 s, most of
+it filterpy's UKF; B 11 s, the stiff low-speed creep needs about 200 RK4 substeps per sample; D 19 s; the
+PCRLB comparison 85 s, mostly B's four closed-loop runs; the sweep 36 s; figures 37 s). A cold numba cache
+adds about a minute.
 """
 
 from __future__ import annotations
@@ -56,6 +63,7 @@ import numpy as np
 
 from railgym.estimation import DEFAULT_P0, DEFAULT_X0, EKF, PAPER_Q, PAPER_R, UKF, CurrentSensor
 from railgym.experiments import _filterpy_ref
+from railgym.experiments.estimator_bounds import run_bounds, strip_curves
 from railgym.experiments.estimator_metrics import (
     STATES,
     estimate_matrix,
@@ -64,7 +72,8 @@ from railgym.experiments.estimator_metrics import (
     state_metrics,
     truth_matrix,
 )
-from railgym.experiments.estimator_report import B_SPEED_LIMIT, acceptance, report
+from railgym.experiments.estimator_report import B_SPEED_LIMIT, acceptance, report, sweep_acceptance
+from railgym.experiments.estimator_sweep import run_sweep
 from railgym.experiments.low_speed import RollerRig, run_low_speed
 from railgym.physics.rail import RailSchedule
 from railgym.physics.simulation import Simulator
@@ -87,6 +96,11 @@ class Config:
     b_steps: tuple = ((0.0, 6.0), (4.0, -6.0), (14.0, 6.0))
     filterpy_steps: int | None = None  # None: all of A's samples
     repeats: int = 3
+    bound_runs_a: int = 20  # Monte Carlo runs of the PCRLB comparison on A (model and plant)
+    bound_runs_b: int = 4  # closed-loop runs of B for the PCRLB comparison
+    sweep_s: float = 8.0  # the divergence sweep: seconds of A's inputs per run
+    sweep_level_s: float = 2.0  # the mismatch-limited level: RMS error of the warm run over its last seconds
+    sweep_full: bool = True  # all 390 runs (False: a 24-run subset)
 
     @property
     def a_duration(self) -> float:
@@ -95,7 +109,8 @@ class Config:
 
 FULL = Config()
 QUICK = Config(segment_s=2.0, steps_segment_s=1.0, b_duration=4.0, b_steps=((0.0, 6.0), (2.0, -6.0)),
-               filterpy_steps=500, repeats=1)
+               filterpy_steps=500, repeats=1, bound_runs_a=4, bound_runs_b=1, sweep_s=3.0, sweep_level_s=1.0,
+               sweep_full=False)
 
 
 def a_schedule(cfg: Config) -> RailSchedule:
@@ -328,6 +343,20 @@ def experiment_d(pre, a: dict, b: dict) -> dict:
     return out
 
 
+def experiment_sweep(pre, cfg: Config, ac: dict) -> dict:
+    """The divergence sweep (``estimator_sweep``) on A's inputs with the health monitor; the same for the
+    EKF alone without it, for the record. ``cfg.sweep_full`` False: EKF and UKF, R_r 0.7 / 1.0 / 1.3,
+    R_s 0.7 / 1.3 (24 runs)."""
+    u, z, truth = ac["run"]["u"], ac["run"]["z"], ac["truth"]
+    sub = {} if cfg.sweep_full else {"filters": ("ekf", "ukf"), "r_r_factors": (0.7, 1.0, 1.3),
+                                     "r_s_factors": (0.7, 1.3)}
+    out = run_sweep(pre, u, z, truth, cfg.sweep_s, level_s=cfg.sweep_level_s, **sub)
+    base = dict(sub, filters=("ekf",))
+    out["without_health"] = run_sweep(pre, u, z, truth, cfg.sweep_s, level_s=cfg.sweep_level_s, with_health=False,
+                                      **base)
+    return out
+
+
 # ----------------------------------------------------------------------------------------------------
 # Summary, acceptance, report, run.
 # ----------------------------------------------------------------------------------------------------
@@ -337,7 +366,7 @@ def _with(metrics: dict, **extra) -> dict:
     return {**metrics, **extra}
 
 
-def build_summary(pre, cfg: Config, ac: dict, steps: dict, b: dict, d: dict) -> dict:
+def build_summary(pre, cfg: Config, ac: dict, steps: dict, b: dict, d: dict, bounds: dict | None = None) -> dict:
     fp = ac["filterpy"]
     eu, rk = ac["metrics"]["ekf_euler"], ac["metrics"]["ekf"]
     summary = {
@@ -377,6 +406,8 @@ def build_summary(pre, cfg: Config, ac: dict, steps: dict, b: dict, d: dict) -> 
               "x0": d["x0_supply_run"], "ekf": d["supply_run"]["ekf"], "ukf": d["supply_run"]["ukf"],
               "cold_start": d["cold_start"], "low_speed_record": d["low_speed_record"]},
     }
+    if bounds is not None:
+        summary["bounds"] = strip_curves(bounds)
     summary["acceptance"] = acceptance(summary)
     return summary
 
@@ -407,12 +438,17 @@ def run(out="out/estimators", *, quick: bool = False, figures: bool = True, csv:
     steps = timed("A_torque_steps", experiment_a_steps, pre, cfg)
     b = timed("B", experiment_b, pre, cfg)
     d = timed("D", experiment_d, pre, ac, b)
-    summary = build_summary(pre, cfg, ac, steps, b, d)
+    bounds = timed("bounds", run_bounds, pre, cfg, ac, b, cfg.bound_runs_a, cfg.bound_runs_b, NOISE_SEED_B + 1)
+    sweep = timed("sweep", experiment_sweep, pre, cfg, ac)
+    summary = build_summary(pre, cfg, ac, steps, b, d, bounds)
+    summary["sweep"] = {k: v for k, v in sweep.items() if k != "runs"}
+    summary["sweep"]["without_health"] = {k: v for k, v in sweep["without_health"].items() if k != "runs"}
+    summary["acceptance"].update(sweep_acceptance(summary["sweep"]))
     if csv:
         summary["csv"] = timed("csv", estimator_figures.write_csvs, out, ac, steps, b, d)
     if figures:
         summary["figures"] = timed("figures", estimator_figures.write_figures, out, pre, cfg, ac, steps, b, d,
-                                   summary["C"])
+                                   summary["C"], bounds, sweep)
     summary["stage_wall_s"] = clock
     summary["wall_time_s"] = time.perf_counter() - t_start
     write_json(out / "summary.json", summary)
@@ -420,4 +456,4 @@ def run(out="out/estimators", *, quick: bool = False, figures: bool = True, csv:
 
 
 __all__ = ["run", "report", "acceptance", "Config", "FULL", "QUICK", "experiment_a_c", "experiment_a_steps",
-           "experiment_b", "experiment_d"]
+           "experiment_b", "experiment_d", "experiment_sweep"]
