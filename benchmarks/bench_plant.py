@@ -39,6 +39,7 @@ from pathlib import Path  # noqa: E402
 import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 
+from railgym.physics.sample import AxleState  # noqa: E402
 from railgym.physics.simulation import LOG_SIZE, Simulator, run_torque_drive_kernel  # noqa: E402
 from railgym.presets import get_preset  # noqa: E402
 
@@ -67,12 +68,10 @@ def _chunked_simulator(sim: Simulator, cmd: float, n_steps: int, per_step: int) 
 def _chunked_kernel(sim: Simulator, cmd: float, n_steps: int, per_step: int) -> None:
     chunk = np.full(per_step, cmd)
     no_log = np.empty((0, LOG_SIZE))
-    starts, table = sim.schedule.packed()
-    trans, axis = sim.schedule.transition, sim.schedule.axis_code
+    state = AxleState(sim.x, sim.dstate, np.zeros(6), np.zeros((6, 6)), np.zeros(2), sim.work)
     ts = sim.drive.sample_period
     for _ in range(n_steps):
-        sim.substeps += run_torque_drive_kernel(sim.t, sim.x, sim.dstate, chunk, sim._d, sim._p, starts, table,
-                                                trans, axis, sim.work, no_log)
+        sim.substeps += run_torque_drive_kernel(sim.t, chunk, state, sim._model, sim._rail, no_log)
         sim.t += per_step * ts
 
 

@@ -17,10 +17,11 @@ import numpy as np
 from railgym._validation import check_choice, check_integer_ratio, check_positive, check_range, from_mapping
 from railgym.envs import pipeline as pl
 from railgym.envs.reward import RewardWeights, combine, reward_terms
+from railgym.estimation.model import DISCRETISATIONS
 from railgym.physics.capability import cached_capability_table
-from railgym.physics.contact import CONDITION_SIZE, peak_kernel
-from railgym.physics.drive import new_drive_state
-from railgym.physics.plant import O_XI, OUTPUT_SIZE, P_EPS, P_FN, P_VREG, X_W, plant_outputs_kernel
+from railgym.physics.contact import C_MU0, CONDITION_SIZE, peak_kernel
+from railgym.physics.drive import DRIVE_STATE_SIZE
+from railgym.physics.plant import O_XI, OUTPUT_SIZE, P_EPS, P_FN, P_VREG, X_W, RailTables, plant_outputs_kernel
 from railgym.presets import PRESETS, get_preset
 from railgym.scenarios import Scenario, ScenarioSource
 
@@ -59,7 +60,7 @@ class EnvConfig:
         owner = "ReAdhesion-v0"
         check_choice(owner, "preset", self.preset, tuple(PRESETS))
         check_choice(owner, "estimator", self.estimator, tuple(pl.ESTIMATORS))
-        check_choice(owner, "discretisation", self.discretisation, ("rk4", "euler"))
+        check_choice(owner, "discretisation", self.discretisation, tuple(DISCRETISATIONS))
         check_choice(owner, "flux_source", self.flux_source, ("estimator", "true"))
         check_positive(owner, "control_period", self.control_period)
         check_range(owner, "control_period", self.control_period, 1e-4, 1.0)
@@ -118,13 +119,13 @@ class EnvCore:
         self.p0 = np.diag(np.asarray(est.p0_diag, dtype=float))
         self.sensor_std = est.sensor_noise_std
         self.est_kind = pl.ESTIMATORS[config.estimator]
-        self.disc = 1 if config.discretisation == "rk4" else 0
+        self.disc = DISCRETISATIONS[config.discretisation]
         self.ukf_par = np.array([config.ukf_alpha, config.ukf_beta, config.ukf_kappa])
         self.flux_source = pl.FLUX_ESTIMATED if config.flux_source == "estimator" else pl.FLUX_TRUE
         n = self.n
         self.t = np.zeros(n)
         self.x = np.zeros((n, 7))
-        self.dstate = np.zeros((n, len(new_drive_state())))
+        self.dstate = np.zeros((n, DRIVE_STATE_SIZE))
         self.xh = np.zeros((n, 6))
         self.ph = np.zeros((n, 6, 6))
         self.z = np.zeros((n, 2))
@@ -149,6 +150,12 @@ class EnvCore:
         self.parallel = bool(parallel) and n >= 2 and numba.get_num_threads() > 1
         self.all = np.arange(n)
         self._last = None
+        # The named structures the compiled pipeline reads (views of the arrays above).
+        self.state = pl.EnvState(self.t, self.x, self.dstate, self.xh, self.ph, self.z)
+        self.model = pl.EnvModel(self.p, self.d, self.m_est, self.q_est, self.r_est, self.ukf_par, self.est_kind,
+                                 self.disc, self.flux_source)
+        self.rails = pl.EnvRails(self.r_starts, self.r_table, self.r_trans, self.r_axis)
+        self.sensors = pl.EnvSensors(self.noise_std, self.offsets, 0.0)
 
     # ------------------------------------------------------------------------------------------------
     def reset_one(self, i: int, scen_rng: np.random.Generator, sensor_rng: np.random.Generator,
@@ -198,11 +205,11 @@ class EnvCore:
         cond = np.zeros(CONDITION_SIZE)
         outs = np.zeros(OUTPUT_SIZE)
         p = self.p[i]
-        plant_outputs_kernel(0.0, self.x[i], p, self.r_starts[i], self.r_table[i], self.r_trans[i],
-                             self.r_axis[i], cond, outs)
+        rail = RailTables(self.r_starts[i], self.r_table[i], float(self.r_trans[i]), int(self.r_axis[i]))
+        plant_outputs_kernel(0.0, self.x[i], p, rail, cond, outs)
         xi_star, f_star = peak_kernel(veh.speed, p[P_VREG], p[P_FN], p[P_EPS], cond, pl.PEAK_MAX_CREEPAGE)
         self.out[i, pl.Q_XI] = outs[O_XI]
-        self.out[i, pl.Q_MU0] = cond[0]
+        self.out[i, pl.Q_MU0] = cond[C_MU0]
         self.out[i, pl.Q_XI_PEAK] = xi_star
         self.out[i, pl.Q_F_PEAK] = f_star
         ground = sensor_rng.standard_normal(1) if self.cfg.ground_speed_sensor else None
@@ -268,10 +275,7 @@ class EnvCore:
         else:
             noise = np.stack([rng.standard_normal((self.n_samples, 2)) for rng in rngs])
         kernel = pl.control_step_parallel_kernel if self.parallel else pl.control_step_kernel
-        kernel(self.n_samples, self.ts, self.t, self.x, self.dstate, self.xh, self.ph, self.z, t_cmd, self.p,
-               self.d, self.m_est, self.q_est, self.r_est, self.est_kind, self.disc, self.ukf_par, self.flux_source,
-               self.r_starts, self.r_table, self.r_trans, self.r_axis, noise, self.noise_std, self.offsets, 0.0,
-               self.out)
+        kernel(self.n_samples, t_cmd, noise, self.state, self.model, self.rails, self.sensors, self.out)
         o = self.out
         f_demand = self.deliverable_torque(demand, o[:, pl.Q_V]) * self.n_i / (2.0 * self.r)
         if self.cfg.max_creepage is not None:

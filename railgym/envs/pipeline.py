@@ -11,110 +11,138 @@ maximum creepage). Python only prepares the arrays and reads the outputs; nothin
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
-from railgym.estimation.ekf import EKF_WORK_ROWS, ekf_step_work_kernel
-from railgym.estimation.sensors import current_sensor_kernel
-from railgym.estimation.ukf import UKF_WORK_ROWS, ukf_step_work_kernel
-from railgym.physics.contact import peak_kernel
-from railgym.physics.drive import DS_UMOD, drive_kernel
+from railgym.physics.contact import C_MU0, peak_kernel
+from railgym.physics.drive import D_TS, DS_TREF, DS_UMOD
 from railgym.physics.plant import (
     O_F,
     O_SLIP,
     O_TE,
     O_TL,
     O_XI,
-    OUTPUT_SIZE,
     P_EPS,
     P_FN,
     P_VREG,
-    STATE_SIZE,
-    X_IA,
-    X_IB,
-    X_PA,
-    X_PB,
+    W_IMPULSE,
+    W_WEAR,
+    WORK_FIELDS,
     X_S,
     X_V,
     X_W,
-    plant_advance_kernel,
+    RailTables,
     plant_outputs_kernel,
 )
+from railgym.physics.sample import (
+    E_TL,
+    E_W,
+    EST_EKF,
+    EST_ORACLE,
+    EST_UKF,
+    FLUX_ESTIMATED,
+    FLUX_TRUE,
+    AxleState,
+    SampleModel,
+    Sensors,
+    drive_sample_kernel,
+    new_buffers,
+)
+from railgym.physics.sample import ESTIMATORS as ESTIMATOR_NAMES
 
-EST_ORACLE, EST_EKF, EST_UKF = 0, 1, 2
-ESTIMATORS = {"oracle": EST_ORACLE, "ekf": EST_EKF, "ukf": EST_UKF}
-FLUX_TRUE, FLUX_ESTIMATED = 0, 1
+ESTIMATORS = {name: code for code, name in enumerate(ESTIMATOR_NAMES)}
 PEAK_MAX_CREEPAGE = 1.5
 
-# Output columns of control_step_kernel (one row per env).
+#: Output columns of the pipeline (one row per env), see ``axle_step_kernel``.
+OUT_FIELDS = ("w_hat", "tl_hat", "tl_var", "xi", "slip", "f", "f_mean", "v", "s", "te", "t_ref", "mu0", "f_peak",
+              "xi_peak", "wear", "past_peak", "xi_max", "slip_max", "nis", "trace_p", "recoveries", "w", "tl",
+              "umod", "f_peak_mean")
 (Q_W_HAT, Q_TL_HAT, Q_TL_VAR, Q_XI, Q_SLIP, Q_F, Q_F_MEAN, Q_V, Q_S, Q_TE, Q_TREF, Q_MU0, Q_F_PEAK,
  Q_XI_PEAK, Q_WEAR, Q_PAST_PEAK, Q_XI_MAX, Q_SLIP_MAX, Q_NIS, Q_TRACE_P, Q_RECOVER, Q_W, Q_TL, Q_UMOD,
- Q_F_PEAK_MEAN) = range(25)
-OUT_SIZE = 25
+ Q_F_PEAK_MEAN) = range(len(OUT_FIELDS))
+OUT_SIZE = len(OUT_FIELDS)
+
+
+class EnvModel(NamedTuple):
+    """The constants of N axles: ``plant`` (N, plant vector) per axle (the scenario sets the wheel load and the
+    vehicle), the rest shared (see :class:`railgym.physics.sample.SampleModel`)."""
+
+    plant: np.ndarray
+    drive: np.ndarray
+    est_motor: np.ndarray
+    est_q: np.ndarray
+    est_r: np.ndarray
+    ukf: np.ndarray
+    estimator: int
+    disc: int
+    flux_source: int
+
+
+class EnvState(NamedTuple):
+    """The batched state: ``t`` (N,) [s], ``x`` (N, 7), ``drive`` (N, DRIVE_STATE_SIZE), ``xh`` (N, 6),
+    ``ph`` (N, 6, 6), ``z`` (N, 2) (see :class:`railgym.physics.sample.AxleState`)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    drive: np.ndarray
+    xh: np.ndarray
+    ph: np.ndarray
+    z: np.ndarray
+
+
+class EnvRails(NamedTuple):
+    """The batched rail tables: ``starts`` (N, S) (+inf padded), ``table`` (N, S, 5), ``transition`` (N,),
+    ``axis`` (N,) int (see :class:`railgym.physics.plant.RailTables`)."""
+
+    starts: np.ndarray
+    table: np.ndarray
+    transition: np.ndarray
+    axis: np.ndarray
+
+
+class EnvSensors(NamedTuple):
+    """The batched current sensors: noise standard deviations ``std`` (N, 2) [A], ``offsets`` (N, 2) [A] and
+    the quantisation step ``quant`` [A] (0: none)."""
+
+    std: np.ndarray
+    offsets: np.ndarray
+    quant: float
 
 
 @nb.njit(cache=True)
-def axle_step_kernel(i, n_samples, ts, t, x, dstate, xh, ph, z, t_cmd, p, d, m_est, q_est, r_est, est_kind,
-                     disc, ukf_par, flux_source, r_starts, r_table, r_trans, r_axis, noise, noise_std, offsets,
-                     quant, out):
-    """Advance env ``i`` by ``n_samples`` drive samples; write its outputs into ``out[i]``.
-
-    Shapes: t (N,), x (N,7), dstate (N,6), xh (N,6), ph (N,6,6), z (N,2) (last measured currents),
-    t_cmd (N,) [N m], p (N, plant vector), d (drive vector), m_est (motor block of the estimator's
-    model), q_est (6,6), r_est (2,2), ukf_par (3,) = alpha, beta, kappa, r_starts (N,S) (+inf padded),
-    r_table (N,S,5), r_trans (N,), r_axis (N,) int, noise (N, n_samples, 2) standard normal,
-    noise_std (N,2) [A], offsets (N,2) [A], quant [A] (0: none), out (N, OUT_SIZE). Every work array is
-    local, so envs can be advanced on different threads.
-    """
-    scratch = np.zeros((6, STATE_SIZE))
-    outs = np.zeros(OUTPUT_SIZE)
-    u = np.zeros(2)
-    work = np.zeros(2)
-    diag = np.zeros(4)
-    cond = np.zeros(5)
-    ekf_work = np.zeros((EKF_WORK_ROWS, 6))
-    ukf_work = np.zeros((UKF_WORK_ROWS, 6))
-    xi_ = x[i]
-    pi_ = p[i]
-    rs, rt, rtr, rax = r_starts[i], r_table[i], r_trans[i], r_axis[i]
+def axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, out):
+    """Advance env ``i`` by ``n_samples`` drive samples with torque command ``t_cmd[i]`` [N m]; write its
+    outputs (``OUT_FIELDS``) into ``out[i]``. ``noise`` (N, n_samples, 2) is standard normal. Every work
+    array is local, so envs can be advanced on different threads."""
+    b = new_buffers()
+    work = np.zeros(len(WORK_FIELDS))
+    s = AxleState(st.x[i], st.drive[i], st.xh[i], st.ph[i], st.z[i], work)
+    m = SampleModel(model.plant[i], model.drive, model.est_motor, model.est_q, model.est_r, model.ukf,
+                    model.estimator, model.disc, model.flux_source)
+    rail = RailTables(rails.starts[i], rails.table[i], rails.transition[i], rails.axis[i])
+    sens = Sensors(sensors.offsets[i], sensors.quant)
+    x, p = s.x, m.plant
+    ts = m.drive[D_TS]
     # The adhesion peak at the start of the step sets the "past the peak" threshold for the step.
-    plant_outputs_kernel(t[i], xi_, pi_, rs, rt, rtr, rax, cond, outs)
-    xi_star, f_star0 = peak_kernel(xi_[X_V], pi_[P_VREG], pi_[P_FN], pi_[P_EPS], cond, PEAK_MAX_CREEPAGE)
-    work[0] = 0.0
-    work[1] = 0.0
+    plant_outputs_kernel(st.t[i], x, p, rail, b.cond, b.outs)
+    xi_star, f_star0 = peak_kernel(x[X_V], p[P_VREG], p[P_FN], p[P_EPS], b.cond, PEAK_MAX_CREEPAGE)
     past = 0.0
     xi_max = 0.0
     slip_max = 0.0
     nis = 0.0
     recov = 0.0
     umod = 0.0
+    outs = b.outs
     for k in range(n_samples):
-        if flux_source == 1 and est_kind != 0:
-            pa, pb, w = xh[i, 2], xh[i, 3], xh[i, 4]
-        else:
-            pa, pb, w = xi_[X_PA], xi_[X_PB], xi_[X_W]
-        drive_kernel(z[i, 0], z[i, 1], pa, pb, w, t_cmd[i], d, dstate[i], u)
-        if dstate[i, DS_UMOD] > umod:
-            umod = dstate[i, DS_UMOD]
-        plant_advance_kernel(t[i], xi_, u[0], u[1], ts, pi_, rs, rt, rtr, rax, work, scratch)
-        t[i] += ts
-        za, zb = current_sensor_kernel(xi_[X_IA], xi_[X_IB], noise[i, k, 0] * noise_std[i, 0],
-                                       noise[i, k, 1] * noise_std[i, 1], offsets[i, 0], offsets[i, 1], quant)
-        z[i, 0] = za
-        z[i, 1] = zb
-        if est_kind == 1:
-            recov += ekf_step_work_kernel(xh[i], ph[i], u[0], u[1], za, zb, m_est, q_est, r_est, ts, disc, diag,
-                                          ekf_work)
-            nis += diag[0]
-        elif est_kind == 2:
-            recov += ukf_step_work_kernel(xh[i], ph[i], u[0], u[1], za, zb, m_est, q_est, r_est, ts, disc,
-                                          ukf_par[0], ukf_par[1], ukf_par[2], False, diag, ukf_work)
-            nis += diag[0]
-        plant_outputs_kernel(t[i], xi_, pi_, rs, rt, rtr, rax, cond, outs)
-        if est_kind == 0:
-            for j in range(5):
-                xh[i, j] = xi_[j]
-            xh[i, 5] = outs[O_TL]
+        _, _, rec, nis_k = drive_sample_kernel(st.t[i], t_cmd[i], noise[i, k, 0] * sensors.std[i, 0],
+                                               noise[i, k, 1] * sensors.std[i, 1], s, m, rail, sens, b)
+        st.t[i] += ts
+        recov += rec
+        nis += nis_k
+        if s.drive[DS_UMOD] > umod:
+            umod = s.drive[DS_UMOD]
         a_xi = abs(outs[O_XI])
         if a_xi > xi_star:
             past += ts
@@ -122,56 +150,53 @@ def axle_step_kernel(i, n_samples, ts, t, x, dstate, xh, ph, z, t_cmd, p, d, m_e
             xi_max = a_xi
         if abs(outs[O_SLIP]) > slip_max:
             slip_max = abs(outs[O_SLIP])
-    xi_end, f_end = peak_kernel(xi_[X_V], pi_[P_VREG], pi_[P_FN], pi_[P_EPS], cond, PEAK_MAX_CREEPAGE)
+    xi_end, f_end = peak_kernel(x[X_V], p[P_VREG], p[P_FN], p[P_EPS], b.cond, PEAK_MAX_CREEPAGE)
     dur = n_samples * ts
     o = out[i]
-    o[Q_W_HAT] = xh[i, 4]
-    o[Q_TL_HAT] = xh[i, 5]
-    o[Q_TL_VAR] = ph[i, 5, 5]
+    xh, ph = s.xh, s.ph
+    o[Q_W_HAT] = xh[E_W]
+    o[Q_TL_HAT] = xh[E_TL]
+    o[Q_TL_VAR] = ph[E_TL, E_TL]
     o[Q_XI] = outs[O_XI]
     o[Q_SLIP] = outs[O_SLIP]
     o[Q_F] = outs[O_F]
-    o[Q_F_MEAN] = work[0] / dur
-    o[Q_V] = xi_[X_V]
-    o[Q_S] = xi_[X_S]
+    o[Q_F_MEAN] = work[W_IMPULSE] / dur
+    o[Q_V] = x[X_V]
+    o[Q_S] = x[X_S]
     o[Q_TE] = outs[O_TE]
-    o[Q_TREF] = dstate[i, 2]
-    o[Q_MU0] = cond[0]
+    o[Q_TREF] = s.drive[DS_TREF]
+    o[Q_MU0] = b.cond[C_MU0]
     o[Q_F_PEAK] = f_end
     o[Q_XI_PEAK] = xi_end
-    o[Q_WEAR] = 2.0 * work[1]  # both wheels [J]
+    o[Q_WEAR] = 2.0 * work[W_WEAR]  # both wheels [J]
     o[Q_PAST_PEAK] = past
     o[Q_XI_MAX] = xi_max
     o[Q_SLIP_MAX] = slip_max
     o[Q_NIS] = nis / n_samples
     tr = 0.0
-    for j in range(6):
-        tr += ph[i, j, j]
+    for j in range(ph.shape[0]):
+        tr += ph[j, j]
     o[Q_TRACE_P] = tr
     o[Q_RECOVER] = recov
-    o[Q_W] = xi_[X_W]
+    o[Q_W] = x[X_W]
     o[Q_TL] = outs[O_TL]
     o[Q_UMOD] = umod
     o[Q_F_PEAK_MEAN] = 0.5 * (f_star0 + f_end)
 
 
 @nb.njit(cache=True)
-def control_step_kernel(n_samples, ts, t, x, dstate, xh, ph, z, t_cmd, p, d, m_est, q_est, r_est, est_kind,
-                        disc, ukf_par, flux_source, r_starts, r_table, r_trans, r_axis, noise, noise_std,
-                        offsets, quant, out):
+def control_step_kernel(n_samples, t_cmd, noise, st, model, rails, sensors, out):
     """All envs, one after the other (see ``axle_step_kernel`` for the arguments)."""
-    for i in range(x.shape[0]):
-        axle_step_kernel(i, n_samples, ts, t, x, dstate, xh, ph, z, t_cmd, p, d, m_est, q_est, r_est, est_kind,
-                         disc, ukf_par, flux_source, r_starts, r_table, r_trans, r_axis, noise, noise_std, offsets,
-                         quant, out)
+    for i in range(st.x.shape[0]):
+        axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, out)
 
 
 @nb.njit(cache=True, parallel=True)
-def control_step_parallel_kernel(n_samples, ts, t, x, dstate, xh, ph, z, t_cmd, p, d, m_est, q_est, r_est,
-                                 est_kind, disc, ukf_par, flux_source, r_starts, r_table, r_trans, r_axis, noise,
-                                 noise_std, offsets, quant, out):
+def control_step_parallel_kernel(n_samples, t_cmd, noise, st, model, rails, sensors, out):
     """All envs spread over numba's threads; the same numbers as ``control_step_kernel`` (envs are independent)."""
-    for i in nb.prange(x.shape[0]):
-        axle_step_kernel(i, n_samples, ts, t, x, dstate, xh, ph, z, t_cmd, p, d, m_est, q_est, r_est, est_kind,
-                         disc, ukf_par, flux_source, r_starts, r_table, r_trans, r_axis, noise, noise_std, offsets,
-                         quant, out)
+    for i in nb.prange(st.x.shape[0]):
+        axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, out)
+
+
+__all__ = ["EST_EKF", "EST_ORACLE", "EST_UKF", "FLUX_ESTIMATED", "FLUX_TRUE", "EnvModel", "EnvRails",
+           "EnvSensors", "EnvState", "OUT_FIELDS", "axle_step_kernel", "control_step_kernel"]

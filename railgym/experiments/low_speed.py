@@ -11,12 +11,12 @@ Q and R, current-sensor noise of covariance R.
 Per 1 ms sample, in one compiled loop (``low_speed_loop_kernel``), reusing railgym's kernels:
 
 1. speed PI on the *estimated* speed ``omega_hat`` (from the previous sample's EKF update) -> torque command;
-2. ``drive_kernel`` (RFOC) with the EKF as its flux source (estimated flux vector and speed) and the
-   measured currents -> the voltage held over the sample;
-3. ``plant_advance_kernel`` over the sample (RK4 substeps, stiff creep handled there);
-4. ``current_sensor_kernel``: the currents at the sample's end plus pre-drawn seeded noise;
-5. ``ekf_step_work_kernel`` with the held voltage and the measured currents;
-6. the plant's log row (``railgym.physics.simulation`` columns, incl. the sample-average load torque).
+2. the drive sample shared with the env and the Simulator (``railgym.physics.sample.drive_sample_kernel``):
+   the RFOC drive with the EKF as its flux source (estimated flux vector and speed) and the measured
+   currents -> the voltage held over the sample -> the plant over the sample (RK4 substeps, stiff creep
+   handled there) -> the current sensors at the sample's end (pre-drawn seeded noise) -> the EKF with the
+   held voltage and the measured currents;
+3. the plant's log row (``railgym.physics.simulation`` columns, incl. the sample-average load torque).
 
 Nothing here reimplements physics: the only new code is the speed PI and the bookkeeping.
 
@@ -35,18 +35,26 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
 from railgym.estimation import PAPER_Q, PAPER_R, draw_current_noise
-from railgym.estimation.ekf import EKF_WORK_ROWS, ekf_step_work_kernel
 from railgym.estimation.model import N_X, disc_code
-from railgym.estimation.sensors import current_sensor_kernel
-from railgym.physics.drive import drive_kernel, new_drive_state
-from railgym.physics.plant import OUTPUT_SIZE, STATE_SIZE, X_IA, X_IB, PlantParams, plant_advance_kernel
+from railgym.physics.drive import D_TS, new_drive_state
+from railgym.physics.plant import W_IMPULSE, PlantParams, rail_tables
 from railgym.physics.rail import RailSchedule
-from railgym.physics.simulation import LOG_COLUMNS, LOG_SIZE, _log_row
+from railgym.physics.sample import (
+    EST_EKF,
+    FLUX_ESTIMATED,
+    AxleState,
+    SampleModel,
+    Sensors,
+    drive_sample_kernel,
+    new_buffers,
+)
+from railgym.physics.simulation import LOG_COLUMNS, LOG_SIZE, log_sample_kernel
 from railgym.physics.vehicle import VehicleParams
 from railgym.presets import Preset, get_preset
 
@@ -56,7 +64,19 @@ EST_COLUMNS = ("i_sa_hat", "i_sb_hat", "psi_ra_hat", "psi_rb_hat", "omega_m_hat"
                "p_i_sa", "p_i_sb", "p_psi_ra", "p_psi_rb", "p_omega_m", "p_T_L",
                "z_a", "z_b", "omega_ref", "t_cmd", "recovered")
 EST_SIZE = len(EST_COLUMNS)
-_E_P, _E_Z, _E_REF, _E_CMD, _E_REC = 6, 12, 14, 15, 16
+_E_P, _E_Z, _E_REF, _E_CMD, _E_REC = (EST_COLUMNS.index(c) for c in ("p_i_sa", "z_a", "omega_ref", "t_cmd",
+                                                                     "recovered"))
+_OMEGA_HAT = EST_COLUMNS.index("omega_m_hat")
+
+
+class SpeedPI(NamedTuple):
+    """The speed loop: gains ``kp`` [N m s/rad], ``ki`` [N m/rad], the torque limit ``t_max`` [N m] and its
+    integrator ``integral`` (1,) [N m], carried in place between calls."""
+
+    kp: float
+    ki: float
+    t_max: float
+    integral: np.ndarray
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -89,64 +109,55 @@ class RollerRig:
         return d.j_eqv + self.mass * d.r**2 / d.n_i**2
 
 
+@nb.njit(cache=True, inline="always")
+def speed_pi_kernel(pi, e, ts):
+    """The speed PI's torque command for error ``e`` [rad/s], clamped to the torque limit, with conditional
+    integration (the integrator only moves while the command is inside the limit or ``e`` drives it back)."""
+    t_cmd = pi.kp * e + pi.integral[0]
+    if t_cmd > pi.t_max:
+        t_cmd = pi.t_max
+        if e < 0.0:
+            pi.integral[0] += pi.ki * ts * e
+    elif t_cmd < -pi.t_max:
+        t_cmd = -pi.t_max
+        if e > 0.0:
+            pi.integral[0] += pi.ki * ts * e
+    else:
+        pi.integral[0] += pi.ki * ts * e
+    return t_cmd
+
+
 @nb.njit(cache=True)
-def low_speed_loop_kernel(t0, x, dstate, xh, P, z, pi_state, omega_ref, noise, kp, ki, t_max, p, d, m_est, Q, R,
-                          ts, disc, r_starts, r_table, r_trans, r_axis, work, log, est_log):
-    """Closed loop: speed PI on the EKF's speed -> RFOC drive (EKF flux) -> plant -> sensors -> EKF.
+def low_speed_loop_kernel(t0, omega_ref, noise, s, m, rail, pi, log, est_log):
+    """Closed loop: speed PI on the EKF's speed -> the drive sample (RFOC on the EKF's flux, plant, sensors,
+    EKF: ``railgym.physics.sample.drive_sample_kernel``) -> logs.
 
     One sample per entry of ``omega_ref`` (n,) [rad/s]; ``noise`` (n, 2) [A] is the sensor noise already
-    scaled to R. State carried in place between calls: ``x`` (7,) plant, ``dstate`` drive, ``xh`` (6,) and
-    ``P`` (6, 6) EKF, ``z`` (2,) the last measured currents, ``pi_state`` (1,) the speed integrator [N m],
-    ``work`` (2,) the plant's work integrals. Writes ``log`` (n, LOG_SIZE) (``simulation.LOG_COLUMNS``)
-    and ``est_log`` (n, EST_SIZE) (``EST_COLUMNS``). Returns (EKF recoveries, plant RK4 substeps).
+    scaled to R; ``s`` the :class:`~railgym.physics.sample.AxleState` and ``pi`` the :class:`SpeedPI`, both
+    carried in place between calls. Writes ``log`` (n, LOG_SIZE) (``simulation.LOG_COLUMNS``) and ``est_log``
+    (n, EST_SIZE) (``EST_COLUMNS``). Returns (EKF recoveries, plant RK4 substeps).
     """
-    scratch = np.zeros((6, STATE_SIZE))
-    outs = np.zeros(OUTPUT_SIZE)
-    u = np.zeros(2)
-    diag = np.zeros(4)
-    ekf_work = np.zeros((EKF_WORK_ROWS, N_X))
-    n = omega_ref.shape[0]
-    rec = 0
+    b = new_buffers()
+    sensors = Sensors(np.zeros(2), 0.0)
+    ts = m.drive[D_TS]
+    rec = 0.0
     substeps = 0
-    for k in range(n):
+    for k in range(omega_ref.shape[0]):
         t = t0 + k * ts
-        # 1. Speed PI on the estimated speed, clamped, with conditional integration (anti-windup).
-        e = omega_ref[k] - xh[4]
-        t_cmd = kp * e + pi_state[0]
-        if t_cmd > t_max:
-            t_cmd = t_max
-            if e < 0.0:
-                pi_state[0] += ki * ts * e
-        elif t_cmd < -t_max:
-            t_cmd = -t_max
-            if e > 0.0:
-                pi_state[0] += ki * ts * e
-        else:
-            pi_state[0] += ki * ts * e
-        # 2. The drive with the EKF as its flux source and the measured currents.
-        t_ref = drive_kernel(z[0], z[1], xh[2], xh[3], xh[4], t_cmd, d, dstate, u)
-        # 3. The plant over the sample with the voltage held.
-        w0 = work[0]
-        substeps += plant_advance_kernel(t, x, u[0], u[1], ts, p, r_starts, r_table, r_trans, r_axis, work,
-                                         scratch)
-        # 4. The current sensors at the sample's end.
-        za, zb = current_sensor_kernel(x[X_IA], x[X_IB], noise[k, 0], noise[k, 1], 0.0, 0.0, 0.0)
-        z[0] = za
-        z[1] = zb
-        # 5. The EKF: predict with the held voltage, update with the measured currents.
-        r = ekf_step_work_kernel(xh, P, u[0], u[1], za, zb, m_est, Q, R, ts, disc, diag, ekf_work)
+        t_cmd = speed_pi_kernel(pi, omega_ref[k] - s.xh[_OMEGA_HAT], ts)
+        w0 = s.work[W_IMPULSE]
+        t_ref, n_sub, r, _ = drive_sample_kernel(t, t_cmd, noise[k, 0], noise[k, 1], s, m, rail, sensors, b)
+        substeps += n_sub
         rec += r
-        # 6. Logs.
-        _log_row(log, k, t + ts, x, u, t_ref, (work[0] - w0) / ts, p, r_starts, r_table, r_trans, r_axis, scratch,
-                 outs)
+        log_sample_kernel(log, k, t + ts, s.x, b, t_ref, (s.work[W_IMPULSE] - w0) / ts, m.plant)
         for i in range(N_X):
-            est_log[k, i] = xh[i]
-            est_log[k, _E_P + i] = P[i, i]
-        est_log[k, _E_Z] = za
-        est_log[k, _E_Z + 1] = zb
+            est_log[k, i] = s.xh[i]
+            est_log[k, _E_P + i] = s.ph[i, i]
+        est_log[k, _E_Z] = s.z[0]
+        est_log[k, _E_Z + 1] = s.z[1]
         est_log[k, _E_REF] = omega_ref[k]
         est_log[k, _E_CMD] = t_cmd
-        est_log[k, _E_REC] = float(r)
+        est_log[k, _E_REC] = r
     return rec, substeps
 
 
@@ -191,22 +202,20 @@ def run_low_speed(preset: Preset | None = None, *, duration: float = 20.0,
     p0_est = np.diag(np.asarray(p0_diag, dtype=float))
     xh, P = x0_est.copy(), p0_est.copy()
     z = x[:2].copy()
-    pi_state = np.zeros(1)
     j_tot = rig.j_total(plant)
     wn = float(speed_bandwidth)
     kp, ki = 2.0 * damping * wn * j_tot, wn * wn * j_tot
     motor = estimator_motor or plant.motor
     m_est = motor.pack(plant.drivetrain.j_eqv if estimator_j_eqv is None else estimator_j_eqv,
                        plant.drivetrain.c_v)
-    starts, table = sched.packed()
     log = np.empty((n, LOG_SIZE))
     est_log = np.empty((n, EST_SIZE))
-    work = np.zeros(2)
+    state = AxleState(x, dstate, xh, P, z, np.zeros(2))
+    model = SampleModel(plant.pack(), drive.pack(), m_est, np.ascontiguousarray(q), np.ascontiguousarray(r),
+                        np.zeros(3), EST_EKF, disc_code(discretisation), FLUX_ESTIMATED)
     t0 = time.perf_counter()
-    rec, substeps = low_speed_loop_kernel(0.0, x, dstate, xh, P, z, pi_state, ref, noise, kp, ki, drive.torque_limit,
-                                plant.pack(), drive.pack(), m_est, np.ascontiguousarray(q), np.ascontiguousarray(r),
-                                ts, disc_code(discretisation), starts, table, sched.transition, sched.axis_code,
-                                work, log, est_log)
+    rec, substeps = low_speed_loop_kernel(0.0, ref, noise, state, model, rail_tables(sched),
+                                          SpeedPI(kp, ki, drive.torque_limit, np.zeros(1)), log, est_log)
     wall = time.perf_counter() - t0
     return {"plant": {c: log[:, i].copy() for i, c in enumerate(LOG_COLUMNS)},
             "est": {c: est_log[:, i].copy() for i, c in enumerate(EST_COLUMNS)},
@@ -215,4 +224,4 @@ def run_low_speed(preset: Preset | None = None, *, duration: float = 20.0,
             "plant_params": plant, "torque_limit": drive.torque_limit, "ts": ts}
 
 
-__all__ = ["RollerRig", "low_speed_loop_kernel", "run_low_speed", "speed_reference", "EST_COLUMNS"]
+__all__ = ["RollerRig", "SpeedPI", "low_speed_loop_kernel", "run_low_speed", "speed_reference", "EST_COLUMNS"]

@@ -65,13 +65,18 @@ from railgym.physics.motor import (
     MotorParams,
 )
 
-D_TS, D_PSIN, D_IMAX, D_UMAX, D_TMAX, D_PMAX, D_WBASE, D_KP, D_KI, D_SLS, D_KPF, D_KIF, D_KFW = (
-    16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28)
-DRIVE_VECTOR_SIZE = 29
+#: Entries of the packed drive vector after the motor block (the drive's model of the motor).
+DRIVE_FIELDS = ("sample_period", "flux_ref", "current_limit", "max_voltage", "torque_limit", "power_limit",
+                "base_speed", "k_p", "k_i", "sigma_l_s", "k_p_flux", "k_i_flux", "k_fw")
+(D_TS, D_PSIN, D_IMAX, D_UMAX, D_TMAX, D_PMAX, D_WBASE, D_KP, D_KI, D_SLS, D_KPF, D_KIF,
+ D_KFW) = range(MOTOR_BLOCK_SIZE, MOTOR_BLOCK_SIZE + len(DRIVE_FIELDS))
+DRIVE_VECTOR_SIZE = MOTOR_BLOCK_SIZE + len(DRIVE_FIELDS)
 
-# Drive state: the two PI integrators [V], the applied torque reference [N m], the last |u|/u_max.
-DS_ID, DS_IQ, DS_TREF, DS_UMOD, DS_IDREF, DS_IQREF, DS_FLUX, DS_FW = 0, 1, 2, 3, 4, 5, 6, 7
-DRIVE_STATE_SIZE = 8
+#: Drive state: the d and q current integrators [V], the applied torque reference [N m], the last
+#: modulation |u| / u_max, the flux-loop integrator [A], the field-weakening reduction r_fw [-].
+DRIVE_STATE_FIELDS = ("int_d", "int_q", "t_ref", "modulation", "int_flux", "fw_reduction")
+DS_ID, DS_IQ, DS_TREF, DS_UMOD, DS_FLUX, DS_FW = range(len(DRIVE_STATE_FIELDS))
+DRIVE_STATE_SIZE = len(DRIVE_STATE_FIELDS)
 FW_MODULATION = 0.95  # voltage-feedback field weakening keeps |u| / u_max at or below this
 FW_SEEK_RATE = 0.1  # flux-seeking step per sample, as a fraction of fw_bandwidth * T_s
 IQ_BISECTIONS = 16  # halvings of the voltage-limited torque-current search in the drive
@@ -292,8 +297,6 @@ def drive_kernel(i_a, i_b, psi_a, psi_b, omega_m, t_cmd, d, state, u_out):
         state[DS_IQ] += d[D_KI] * ts * e_q
     state[DS_TREF] = t_ref
     state[DS_UMOD] = u_mag / u_max
-    state[DS_IDREF] = id_ref
-    state[DS_IQREF] = iq_ref
 
     th = 0.5 * w_e * ts
     ca, sa = math.cos(th), math.sin(th)

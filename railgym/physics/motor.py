@@ -26,12 +26,14 @@ import numpy as np
 
 from railgym._validation import check_nonnegative, check_positive
 
-# Indices of the packed motor block (a float64 vector). The first entries of every packed parameter
-# vector used by the kernels (plant, drive, estimators) are this block, so the same motor kernel
-# serves all of them.
-M_RS, M_RR, M_LS, M_LR, M_LM, M_NP, M_J, M_CV = 0, 1, 2, 3, 4, 5, 6, 7
-M_CA, M_CFR, M_CFW, M_CU, M_CRI, M_CRR, M_KT, M_SIGMA = 8, 9, 10, 11, 12, 13, 14, 15
-MOTOR_BLOCK_SIZE = 16
+#: Entries of the packed motor block (a float64 vector), in order. The first entries of every packed
+#: parameter vector used by the kernels (plant, drive, estimators) are this block, so the same motor kernel
+#: serves all of them; the blocks that follow it take their offsets from ``MOTOR_BLOCK_SIZE``.
+MOTOR_FIELDS = ("r_s", "r_r", "l_s", "l_r", "l_m", "n_p", "j", "c_v",
+                "c_a", "c_fr", "c_fw", "c_u", "c_ri", "c_rr", "k_t", "sigma")
+(M_RS, M_RR, M_LS, M_LR, M_LM, M_NP, M_J, M_CV,
+ M_CA, M_CFR, M_CFW, M_CU, M_CRI, M_CRR, M_KT, M_SIGMA) = range(len(MOTOR_FIELDS))
+MOTOR_BLOCK_SIZE = len(MOTOR_FIELDS)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -112,12 +114,6 @@ class MotorParams:
 # ----------------------------------------------------------------------------------------------------
 # Compiled kernels (pure: state, input, parameters in; derivative out).
 # ----------------------------------------------------------------------------------------------------
-
-
-@nb.njit(cache=True, fastmath=False, inline="always")
-def torque_kernel(i_a, i_b, psi_a, psi_b, m):
-    """Air-gap torque T_e = 3/2 n_p L_m/L_r (psi_ra i_sb - psi_rb i_sa) [N m]."""
-    return m[M_KT] * (psi_a * i_b - psi_b * i_a)
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")

@@ -22,12 +22,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
 from railgym._validation import check_positive, check_range, from_mapping
-from railgym.physics.contact import ContactParams, creepage_kernel, polach_kernel
+from railgym.physics.contact import C_B, C_D, C_KA, C_KS, C_MU0, ContactParams, creepage_kernel, polach_kernel
 from railgym.physics.drivetrain import DrivetrainParams
 from railgym.physics.motor import M_KT, MOTOR_BLOCK_SIZE, MotorParams, motor_rhs_kernel
 from railgym.physics.rail import rail_lookup_kernel
@@ -38,15 +39,47 @@ X_IA, X_IB, X_PA, X_PB, X_W, X_V, X_S = 0, 1, 2, 3, 4, 5, 6
 STATE_SIZE = 7
 STATE_NAMES = ("i_sa", "i_sb", "psi_ra", "psi_rb", "omega_m", "v", "s")
 
-# Packed plant vector: the motor block, then these.
-P_NI, P_R, P_JW, P_FN, P_EPS, P_VREG = 16, 17, 18, 19, 20, 21
-P_DYN, P_MASS, P_DA, P_DB, P_DC, P_GF, P_HMAX = 22, 23, 24, 25, 26, 27, 28
-PLANT_VECTOR_SIZE = 29
+#: Entries of the packed plant vector after the motor block (``PlantParams.pack``).
+PLANT_FIELDS = ("n_i", "r", "j_wheel", "f_n", "eps_coefficient", "v_reg",
+                "dynamic", "mass", "davis_a", "davis_b", "davis_c", "grade_accel", "substep")
+(P_NI, P_R, P_JW, P_FN, P_EPS, P_VREG,
+ P_DYN, P_MASS, P_DA, P_DB, P_DC, P_GF, P_HMAX) = range(MOTOR_BLOCK_SIZE, MOTOR_BLOCK_SIZE + len(PLANT_FIELDS))
+PLANT_VECTOR_SIZE = MOTOR_BLOCK_SIZE + len(PLANT_FIELDS)
 STABILITY = 1.0  # max |lambda h| of the creep mode per RK4 substep
+RAIL_AXIS_TIME = 0  # RailTables.axis: 0 keys the schedule on time, 1 on position
 
-# Outputs of plant_outputs_kernel.
-O_F, O_XI, O_SLIP, O_TL, O_TE = 0, 1, 2, 3, 4
-OUTPUT_SIZE = 5
+#: The integrator's work integrals per wheel: adhesion impulse [N s], frictional work (wear) [J].
+WORK_FIELDS = ("impulse", "wear")
+W_IMPULSE, W_WEAR = range(len(WORK_FIELDS))
+
+#: Outputs of plant_outputs_kernel.
+OUTPUT_FIELDS = ("f_a", "creepage", "slip_speed", "t_l", "t_e")
+O_F, O_XI, O_SLIP, O_TL, O_TE = range(len(OUTPUT_FIELDS))
+OUTPUT_SIZE = len(OUTPUT_FIELDS)
+
+#: Rows of the integrator's scratch buffer (``plant_advance_kernel``).
+SCRATCH_ROWS = 6
+_K1, _K2, _K3, _K4, _XS, _COND = range(SCRATCH_ROWS)
+
+
+class RailTables(NamedTuple):
+    """One axle's rail schedule as the kernels read it (a numba-compiled named tuple).
+
+    ``starts`` (S,) segment starts [s or m] (``+inf`` padded), ``table`` (S, 5) Polach conditions
+    (``railgym.physics.contact.C_*`` columns), ``transition`` the blend length [s or m], ``axis`` 0 for
+    time, 1 for position.
+    """
+
+    starts: np.ndarray
+    table: np.ndarray
+    transition: float
+    axis: int
+
+
+def rail_tables(schedule) -> RailTables:
+    """The kernels' view of a :class:`railgym.physics.rail.RailSchedule`."""
+    starts, table = schedule.packed()
+    return RailTables(starts, table, float(schedule.transition), int(schedule.axis_code))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -102,22 +135,29 @@ class PlantParams:
 
 
 @nb.njit(cache=True, inline="always")
+def rail_condition_kernel(t, x, rail, cond):
+    """The rail condition at time ``t`` or at the position of state ``x`` (by ``rail.axis``) into ``cond``."""
+    key = t if rail.axis == RAIL_AXIS_TIME else x[X_S]
+    rail_lookup_kernel(rail.starts, rail.table, rail.transition, key, cond)
+
+
+@nb.njit(cache=True, inline="always")
 def contact_force_kernel(x, p, cond):
     """(F_a per wheel [N], creepage, slip speed omega_w r - V [m/s]) for plant state ``x``."""
     ws = x[X_W] / p[P_NI] * p[P_R]
     xi, vref = creepage_kernel(ws, x[X_V], p[P_VREG])
-    f = polach_kernel(xi, abs(xi) * vref, p[P_FN], p[P_EPS], cond[0], cond[1], cond[2], cond[3], cond[4])
+    f = polach_kernel(xi, abs(xi) * vref, p[P_FN], p[P_EPS], cond[C_MU0], cond[C_KA], cond[C_KS], cond[C_D],
+                      cond[C_B])
     return f, xi, ws - x[X_V]
 
 
 @nb.njit(cache=True, inline="always")
-def plant_rhs_kernel(t, x, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, out):
-    """dX/dt into ``out``; returns (F_a, slip speed) for the work integrals."""
-    key = t if r_axis == 0 else x[X_S]
-    rail_lookup_kernel(r_starts, r_table, r_trans, key, cond)
+def plant_rhs_kernel(t, x, u, p, rail, cond, out):
+    """dX/dt into ``out`` for the held voltage ``u`` (2,); returns (F_a, slip speed) for the work integrals."""
+    rail_condition_kernel(t, x, rail, cond)
     f, xi, slip = contact_force_kernel(x, p, cond)
     t_load = 2.0 * p[P_R] * f / p[P_NI]  # (18)
-    motor_rhs_kernel(x[X_IA], x[X_IB], x[X_PA], x[X_PB], x[X_W], u_a, u_b, t_load, p, out, 0)
+    motor_rhs_kernel(x[X_IA], x[X_IB], x[X_PA], x[X_PB], x[X_W], u[0], u[1], t_load, p, out, 0)
     v = x[X_V]
     if p[P_DYN] > 0.5:
         res = (p[P_DA] * math.tanh(v / DAVIS_SMOOTHING_SPEED) + p[P_DB] * v + p[P_DC] * v * abs(v))
@@ -132,7 +172,7 @@ def plant_rhs_kernel(t, x, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond
 def creep_eigenvalue_kernel(x, p, cond):
     """Magnitude of the linearised wheel-slip eigenvalue at zero creepage [1/s] (see module doc)."""
     vref = max(abs(x[X_V]), p[P_VREG])
-    k0 = 2.0 * p[P_FN] / math.pi * (cond[1] + cond[2]) * p[P_EPS]
+    k0 = 2.0 * p[P_FN] / math.pi * (cond[C_KA] + cond[C_KS]) * p[P_EPS]
     inv_m = 2.0 * p[P_R] ** 2 / p[P_JW]
     if p[P_DYN] > 0.5:
         inv_m += 2.0 / p[P_MASS]
@@ -140,15 +180,14 @@ def creep_eigenvalue_kernel(x, p, cond):
 
 
 @nb.njit(cache=True)
-def plant_advance_kernel(t, x, u_a, u_b, dt, p, r_starts, r_table, r_trans, r_axis, work, scratch):
-    """Advance ``x`` in place over ``dt`` with ``u`` held; returns the number of RK4 substeps.
+def plant_advance_kernel(t, x, u, dt, p, rail, work, scratch):
+    """Advance ``x`` in place over ``dt`` with the voltage ``u`` (2,) held; returns the number of RK4 substeps.
 
-    ``work[0] += integral F_a dt`` [N s], ``work[1] += integral F_a (omega_w r - V) dt`` [J] (per wheel).
-    ``scratch`` is a (6, STATE_SIZE) float array (k1..k4, stage state, condition buffer).
+    ``work[W_IMPULSE] += integral F_a dt`` [N s], ``work[W_WEAR] += integral F_a (omega_w r - V) dt`` [J]
+    (per wheel). ``scratch`` is a (SCRATCH_ROWS, STATE_SIZE) float array (k1..k4, stage state, condition).
     """
-    cond = scratch[5]
-    key = t if r_axis == 0 else x[X_S]
-    rail_lookup_kernel(r_starts, r_table, r_trans, key, cond)
+    cond = scratch[_COND]
+    rail_condition_kernel(t, x, rail, cond)
     lam = creep_eigenvalue_kernel(x, p, cond)
     n = int(math.ceil(dt / p[P_HMAX] - 1e-9))
     n_stab = int(math.ceil(dt * lam / STABILITY - 1e-9))
@@ -157,35 +196,35 @@ def plant_advance_kernel(t, x, u_a, u_b, dt, p, r_starts, r_table, r_trans, r_ax
     if n < 1:
         n = 1
     h = dt / n
-    k1, k2, k3, k4, xs = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
+    k1, k2, k3, k4, xs = scratch[_K1], scratch[_K2], scratch[_K3], scratch[_K4], scratch[_XS]
     ns = x.shape[0]
     for step in range(n):
         # The RHS depends on t only through a time-axis rail lookup. Hold that condition over the substep at
         # its midpoint: a stage at t + h exactly on a schedule change (e.g. a sample boundary) would
         # otherwise apply the next segment's condition to the preceding substep (an O(h) error).
         tm = t + (step + 0.5) * h
-        f1, s1 = plant_rhs_kernel(tm, x, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k1)
+        f1, s1 = plant_rhs_kernel(tm, x, u, p, rail, cond, k1)
         for i in range(ns):
             xs[i] = x[i] + 0.5 * h * k1[i]
-        f2, s2 = plant_rhs_kernel(tm, xs, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k2)
+        f2, s2 = plant_rhs_kernel(tm, xs, u, p, rail, cond, k2)
         for i in range(ns):
             xs[i] = x[i] + 0.5 * h * k2[i]
-        f3, s3 = plant_rhs_kernel(tm, xs, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k3)
+        f3, s3 = plant_rhs_kernel(tm, xs, u, p, rail, cond, k3)
         for i in range(ns):
             xs[i] = x[i] + h * k3[i]
-        f4, s4 = plant_rhs_kernel(tm, xs, u_a, u_b, p, r_starts, r_table, r_trans, r_axis, cond, k4)
+        f4, s4 = plant_rhs_kernel(tm, xs, u, p, rail, cond, k4)
         for i in range(ns):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        work[0] += h / 6.0 * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
-        work[1] += h / 6.0 * (f1 * s1 + 2.0 * f2 * s2 + 2.0 * f3 * s3 + f4 * s4)
+        work[W_IMPULSE] += h / 6.0 * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
+        work[W_WEAR] += h / 6.0 * (f1 * s1 + 2.0 * f2 * s2 + 2.0 * f3 * s3 + f4 * s4)
     return n
 
 
 @nb.njit(cache=True)
-def plant_outputs_kernel(t, x, p, r_starts, r_table, r_trans, r_axis, cond, out):
-    """Outputs at state ``x``: [F_a per wheel, creepage, slip speed, T_L, T_e]; writes ``cond`` too."""
-    key = t if r_axis == 0 else x[X_S]
-    rail_lookup_kernel(r_starts, r_table, r_trans, key, cond)
+def plant_outputs_kernel(t, x, p, rail, cond, out):
+    """Outputs (``OUTPUT_FIELDS``) at state ``x``: F_a per wheel, creepage, slip speed, T_L, T_e; writes the
+    rail condition at ``t`` into ``cond`` too."""
+    rail_condition_kernel(t, x, rail, cond)
     f, xi, slip = contact_force_kernel(x, p, cond)
     out[O_F] = f
     out[O_XI] = xi
@@ -193,8 +232,4 @@ def plant_outputs_kernel(t, x, p, r_starts, r_table, r_trans, r_axis, cond, out)
     out[O_TL] = 2.0 * p[P_R] * f / p[P_NI]
     out[O_TE] = p[M_KT] * (x[X_PA] * x[X_IB] - x[X_PB] * x[X_IA])
 
-
-def new_scratch() -> np.ndarray:
-    """The integrator's scratch buffer."""
-    return np.zeros((6, STATE_SIZE))
 

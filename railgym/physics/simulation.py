@@ -1,8 +1,9 @@
-"""Compiled simulation loops (plant + drive, one call per control step) and a small Python front end.
+"""Compiled simulation loops (plant + drive or supply) and a small Python front end, :class:`Simulator`.
 
 The loops advance the plant over whole drive samples with the voltage held, so a caller makes one
-compiled call per control step, not per substep. Every user (the experiments, the Gymnasium env, the
-vector env, the benchmarks) drives the same kernels.
+compiled call per run (or per control step), not per substep. The torque-drive loop is the outer loop of
+:func:`railgym.physics.sample.drive_sample_kernel`, the drive sample that the env pipeline and the
+experiments share; here the drive takes the plant's true flux, speed and currents.
 
 Trajectory columns (``LOG_COLUMNS``), one row at the end of each drive sample:
 
@@ -35,101 +36,113 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from railgym.physics.drive import TorqueDriveParams, drive_kernel, new_drive_state
+from railgym.physics.contact import C_MU0
+from railgym.physics.drive import D_TS, TorqueDriveParams, new_drive_state
+from railgym.physics.motor import MOTOR_BLOCK_SIZE
 from railgym.physics.plant import (
     O_F,
     O_SLIP,
     O_TE,
     O_TL,
     O_XI,
-    OUTPUT_SIZE,
     P_NI,
     P_R,
     STATE_NAMES,
     STATE_SIZE,
+    W_IMPULSE,
     X_IA,
     X_IB,
-    X_PA,
-    X_PB,
     X_W,
     PlantParams,
-    new_scratch,
     plant_advance_kernel,
     plant_outputs_kernel,
+    rail_tables,
 )
 from railgym.physics.rail import RailSchedule
+from railgym.physics.sample import (
+    EST_ORACLE,
+    FLUX_TRUE,
+    AxleState,
+    SampleModel,
+    Sensors,
+    drive_sample_kernel,
+    new_buffers,
+)
 from railgym.physics.supply import S_TS, SupplyParams, supply_voltage_kernel
 
 LOG_COLUMNS = ("t",) + STATE_NAMES + ("u_sa", "u_sb", "f_a", "creepage", "slip_speed", "t_e", "t_l",
                                       "t_ref", "mu_0", "f_a_mean", "t_l_mean")
 L_T, L_X = 0, 1
 (L_UA, L_UB, L_F, L_XI, L_SLIP, L_TE, L_TL, L_TREF, L_MU0, L_FMEAN,
- L_TLMEAN) = range(1 + STATE_SIZE, 1 + STATE_SIZE + 11)
+ L_TLMEAN) = range(1 + STATE_SIZE, len(LOG_COLUMNS))
 LOG_SIZE = len(LOG_COLUMNS)
 
 
 @nb.njit(cache=True)
-def _log_row(log, row, t, x, u, t_ref, f_mean, p, r_starts, r_table, r_trans, r_axis, scratch, outs):
-    """Write one log row; ``f_mean`` [N] is the sample-average adhesion force (work integral / T_s)."""
-    cond = scratch[5]
-    plant_outputs_kernel(t, x, p, r_starts, r_table, r_trans, r_axis, cond, outs)
+def log_sample_kernel(log, row, t, x, b, t_ref, f_mean, p):
+    """Write one log row at time ``t`` from state ``x`` and the sample's buffers ``b`` (held voltage, plant
+    outputs and rail condition at ``t``); ``f_mean`` [N] is the sample-average adhesion force."""
     log[row, L_T] = t
     for i in range(STATE_SIZE):
         log[row, L_X + i] = x[i]
-    log[row, L_UA] = u[0]
-    log[row, L_UB] = u[1]
-    log[row, L_F] = outs[O_F]
-    log[row, L_XI] = outs[O_XI]
-    log[row, L_SLIP] = outs[O_SLIP]
-    log[row, L_TE] = outs[O_TE]
-    log[row, L_TL] = outs[O_TL]
+    log[row, L_UA] = b.u[0]
+    log[row, L_UB] = b.u[1]
+    log[row, L_F] = b.outs[O_F]
+    log[row, L_XI] = b.outs[O_XI]
+    log[row, L_SLIP] = b.outs[O_SLIP]
+    log[row, L_TE] = b.outs[O_TE]
+    log[row, L_TL] = b.outs[O_TL]
     log[row, L_TREF] = t_ref
-    log[row, L_MU0] = cond[0]
+    log[row, L_MU0] = b.cond[C_MU0]
     log[row, L_FMEAN] = f_mean
     log[row, L_TLMEAN] = 2.0 * p[P_R] * f_mean / p[P_NI]  # (18)
 
 
 @nb.njit(cache=True)
-def run_supply_kernel(t0, x, n_samples, s, p, r_starts, r_table, r_trans, r_axis, work, log):
+def run_supply_kernel(t0, x, n_samples, supply, p, rail, work, log):
     """``n_samples`` supply samples from ``t0``; logs a row per sample when ``log`` has rows."""
-    scratch = np.zeros((6, STATE_SIZE))
-    outs = np.zeros(OUTPUT_SIZE)
-    u = np.zeros(2)
-    ts = s[S_TS]
+    b = new_buffers()
+    ts = supply[S_TS]
     do_log = log.shape[0] >= n_samples
     substeps = 0
     for k in range(n_samples):
         t = t0 + k * ts
-        supply_voltage_kernel(t, s, u)
-        w0 = work[0]
-        substeps += plant_advance_kernel(t, x, u[0], u[1], ts, p, r_starts, r_table, r_trans, r_axis,
-                                         work, scratch)
+        supply_voltage_kernel(t, supply, b.u)
+        w0 = work[W_IMPULSE]
+        substeps += plant_advance_kernel(t, x, b.u, ts, p, rail, work, b.scratch)
         if do_log:
-            _log_row(log, k, t + ts, x, u, 0.0, (work[0] - w0) / ts, p, r_starts, r_table, r_trans, r_axis,
-                     scratch, outs)
+            plant_outputs_kernel(t + ts, x, p, rail, b.cond, b.outs)
+            log_sample_kernel(log, k, t + ts, x, b, 0.0, (work[W_IMPULSE] - w0) / ts, p)
     return substeps
 
 
 @nb.njit(cache=True)
-def run_torque_drive_kernel(t0, x, dstate, t_cmd, d, p, r_starts, r_table, r_trans, r_axis, work, log):
-    """One drive sample per entry of ``t_cmd`` (torque commands [N m]), true flux as the flux source."""
-    scratch = np.zeros((6, STATE_SIZE))
-    outs = np.zeros(OUTPUT_SIZE)
-    u = np.zeros(2)
-    ts = d[16]  # D_TS
+def run_torque_drive_kernel(t0, t_cmd, s, m, rail, log):
+    """One drive sample per entry of ``t_cmd`` (torque commands [N m]) from ``t0`` with the true flux as the
+    flux source and noiseless current sensors (``s``: the :class:`~railgym.physics.sample.AxleState`, ``m``
+    its :class:`~railgym.physics.sample.SampleModel`); logs a row per sample when ``log`` has rows."""
+    b = new_buffers()
+    sensors = Sensors(np.zeros(2), 0.0)
+    s.z[0] = s.x[X_IA]  # the drive regulates on the true currents
+    s.z[1] = s.x[X_IB]
+    ts = m.drive[D_TS]
     n_samples = t_cmd.shape[0]
     do_log = log.shape[0] >= n_samples
     substeps = 0
     for k in range(n_samples):
         t = t0 + k * ts
-        t_ref = drive_kernel(x[X_IA], x[X_IB], x[X_PA], x[X_PB], x[X_W], t_cmd[k], d, dstate, u)
-        w0 = work[0]
-        substeps += plant_advance_kernel(t, x, u[0], u[1], ts, p, r_starts, r_table, r_trans, r_axis,
-                                         work, scratch)
+        w0 = s.work[W_IMPULSE]
+        t_ref, n_sub, _, _ = drive_sample_kernel(t, t_cmd[k], 0.0, 0.0, s, m, rail, sensors, b)
+        substeps += n_sub
         if do_log:
-            _log_row(log, k, t + ts, x, u, t_ref, (work[0] - w0) / ts, p, r_starts, r_table, r_trans, r_axis,
-                     scratch, outs)
+            log_sample_kernel(log, k, t + ts, s.x, b, t_ref, (s.work[W_IMPULSE] - w0) / ts, m.plant)
     return substeps
+
+
+def true_flux_model(plant: np.ndarray, drive: np.ndarray) -> SampleModel:
+    """The :class:`~railgym.physics.sample.SampleModel` of a drive on the true flux without an estimator."""
+    return SampleModel(plant, drive, np.zeros(MOTOR_BLOCK_SIZE), np.zeros((6, 6)), np.zeros((2, 2)), np.zeros(3),
+                       EST_ORACLE, 0, FLUX_TRUE)
 
 
 class Simulator:
@@ -152,7 +165,8 @@ class Simulator:
         self._p = plant.pack()
         self._d = drive.pack() if drive is not None else None
         self._s = supply.pack() if supply is not None else None
-        self._r = self.schedule.packed()
+        self._rail = rail_tables(self.schedule)
+        self._model = true_flux_model(self._p, self._d) if drive is not None else None
         self.reset()
 
     def reset(self, x0=None, t0: float = 0.0) -> None:
@@ -182,10 +196,6 @@ class Simulator:
             raise ValueError(f"duration = {duration} must be a positive whole number of samples of {period} s")
         return int(n)
 
-    def _rail_args(self):
-        starts, table = self._r
-        return starts, table, self.schedule.transition, self.schedule.axis_code
-
     def run_torque(self, t_cmd, duration: float | None = None) -> dict[str, np.ndarray]:
         """Run the torque drive; ``t_cmd`` is a constant [N m] (with ``duration``) or one per sample."""
         if self.drive is None:
@@ -200,8 +210,8 @@ class Simulator:
         if not np.all(np.isfinite(cmd)):
             raise ValueError("Simulator.run_torque: t_cmd must be finite")
         log = np.empty((cmd.size, LOG_SIZE))
-        self.substeps += run_torque_drive_kernel(self.t, self.x, self.dstate, cmd, self._d, self._p,
-                                                 *self._rail_args(), self.work, log)
+        state = AxleState(self.x, self.dstate, np.zeros(6), np.zeros((6, 6)), np.zeros(2), self.work)
+        self.substeps += run_torque_drive_kernel(self.t, cmd, state, self._model, self._rail, log)
         self.t += cmd.size * ts
         return self._as_dict(log)
 
@@ -211,8 +221,7 @@ class Simulator:
             raise ValueError("Simulator.run_supply needs a supply (SupplyParams)")
         n = self._samples(duration, self.supply.sample_period)
         log = np.empty((n, LOG_SIZE))
-        self.substeps += run_supply_kernel(self.t, self.x, n, self._s, self._p, *self._rail_args(),
-                                           self.work, log)
+        self.substeps += run_supply_kernel(self.t, self.x, n, self._s, self._p, self._rail, self.work, log)
         self.t += n * self.supply.sample_period
         return self._as_dict(log)
 
@@ -221,4 +230,5 @@ class Simulator:
         return {name: log[:, i].copy() for i, name in enumerate(LOG_COLUMNS)}
 
 
-__all__ = ["Simulator", "LOG_COLUMNS", "run_supply_kernel", "run_torque_drive_kernel", "new_scratch"]
+__all__ = ["Simulator", "LOG_COLUMNS", "log_sample_kernel", "run_supply_kernel", "run_torque_drive_kernel",
+           "true_flux_model"]

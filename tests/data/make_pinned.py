@@ -45,7 +45,8 @@ def single_env_run(prefix: str, steps: int = STEPS, **options) -> dict[str, np.n
             obs, _ = env.reset()
             obs_l.append(obs)
     return {f"{prefix}/obs": np.array(obs_l), f"{prefix}/reward": np.array(rew), f"{prefix}/done": np.array(done),
-            f"{prefix}/info": np.array(rows), f"{prefix}/info_keys": np.array(keys), f"{prefix}/condition": np.array(cond)}
+            f"{prefix}/info": np.array(rows), f"{prefix}/info_keys": np.array(keys),
+            f"{prefix}/condition": np.array(cond)}
 
 
 def vector_env_run(prefix: str, n: int = 3, steps: int = STEPS) -> dict[str, np.ndarray]:
