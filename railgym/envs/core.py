@@ -16,7 +16,9 @@ import numpy as np
 
 from railgym._validation import check_choice, check_integer_ratio, check_positive, check_range, from_mapping
 from railgym.envs import pipeline as pl
-from railgym.envs.reward import RewardWeights, combine, reward_terms
+from railgym.envs import task as tk
+from railgym.envs.reward import TERM_NAMES, RewardWeights, weight_vector
+from railgym.envs.task import OBS_CLIP, V_SCALE  # noqa: F401  (re-exported)
 from railgym.estimation.model import DISCRETISATIONS
 from railgym.physics.capability import cached_capability_table
 from railgym.physics.contact import C_MU0, CONDITION_SIZE, peak_kernel
@@ -26,8 +28,6 @@ from railgym.presets import PRESETS, get_preset
 from railgym.scenarios import Scenario, ScenarioSource
 
 MAX_SEGMENTS = 16
-V_SCALE = 30.0  # [m/s] speed normalisation (the presets' upper speed)
-OBS_CLIP = 10.0
 CAPABILITY_TOP_SPEED = 60.0  # [m/s] the capability table spans 0..60 m/s (held at its last value beyond)
 
 BASE_OBS = ("omega_m_est", "accel_est", "load_torque_est", "adhesion_coeff_est", "demand", "prev_action")
@@ -139,13 +139,12 @@ class EnvCore:
         self.out = np.zeros((n, pl.OUT_SIZE))
         self.prev_action = np.zeros(n)
         self.prev_w_hat = np.zeros(n)
-        self.demand_t: list[np.ndarray] = [np.zeros(1)] * n
-        self.demand_f: list[np.ndarray] = [np.ones(1)] * n
         self.scenarios: list[Scenario | None] = [None] * n
         self.clip_count = np.zeros(n, dtype=np.int64)
         self.obs_dim_base = len(config.obs_names) // config.history
         self.hist = np.zeros((n, config.history, self.obs_dim_base))
         self.durations = np.full(n, np.inf)
+        self._demand_tables(2)
         # parallel=True spreads a batch over numba's threads (a single axle stays on the calling thread).
         self.parallel = bool(parallel) and n >= 2 and numba.get_num_threads() > 1
         self.all = np.arange(n)
@@ -156,6 +155,30 @@ class EnvCore:
                                  self.disc, self.flux_source)
         self.rails = pl.EnvRails(self.r_starts, self.r_table, self.r_trans, self.r_axis)
         self.sensors = pl.EnvSensors(self.noise_std, self.offsets, 0.0)
+        self.pipeline = tk.Pipeline(self.n_samples, self.state, self.model, self.rails, self.sensors, self.out)
+        self.task = tk.TaskModel(
+            float(self.t_max), float(self.p_max), float(self.n_i), float(self.r), self.cap_w, self.cap_t,
+            float(self.w_scale), float(self.a_scale), float(self.f_n_nominal), float(self.dt), float(self.f_floor),
+            weight_vector(config.reward), np.inf if config.max_creepage is None else float(config.max_creepage),
+            float(config.ground_speed_noise), bool(config.ground_speed_sensor), bool(config.privileged))
+        dim = self.obs_dim_base * config.history
+        self.res = tk.StepOutputs(np.zeros((n, dim), np.float32), np.zeros(n), np.zeros(n, dtype=bool),
+                                  np.zeros(n, dtype=bool), np.zeros((n, tk.INFO_SIZE)))
+        self._kernel = tk.env_step_parallel_kernel if self.parallel else tk.env_step_kernel
+        self._no_ground = np.zeros(n)
+        self._segment_names: list[list[str]] = [[""]] * n
+
+    def _demand_tables(self, k: int) -> None:
+        """(Re)allocate the padded demand tables for up to ``k`` points per axle."""
+        old = getattr(self, "tstate", None)
+        t = np.zeros((self.n, k))
+        f = np.zeros((self.n, k))
+        m = np.ones(self.n, dtype=np.int64)
+        if old is not None:
+            kk = old.demand_t.shape[1]
+            t[:, :kk], f[:, :kk], m[:] = old.demand_t, old.demand_f, old.demand_n
+        self.tstate = tk.TaskState(self.prev_action, self.prev_w_hat, self.clip_count, self.durations, t, f, m,
+                                   self.hist)
 
     # ------------------------------------------------------------------------------------------------
     def reset_one(self, i: int, scen_rng: np.random.Generator, sensor_rng: np.random.Generator,
@@ -193,7 +216,13 @@ class EnvCore:
         self.ph[i] = self.p0
         self.prev_action[i] = 0.0
         self.prev_w_hat[i] = self.xh[i, 4]
-        self.demand_t[i], self.demand_f[i] = scen.demand_table()
+        d_t, d_f = scen.demand_table()
+        if d_t.size > self.tstate.demand_t.shape[1]:
+            self._demand_tables(d_t.size)
+        self.tstate.demand_t[i, :d_t.size] = d_t
+        self.tstate.demand_f[i, :d_t.size] = d_f
+        self.tstate.demand_n[i] = d_t.size
+        self._segment_names[i] = [seg.name for seg in scen.schedule.segments]
         self.scenarios[i] = scen
         self.durations[i] = scen.duration
         self.clip_count[i] = 0
@@ -212,15 +241,14 @@ class EnvCore:
         self.out[i, pl.Q_MU0] = cond[C_MU0]
         self.out[i, pl.Q_XI_PEAK] = xi_star
         self.out[i, pl.Q_F_PEAK] = f_star
-        ground = sensor_rng.standard_normal(1) if self.cfg.ground_speed_sensor else None
-        obs = self._base_obs(np.array([i]), ground=ground)
-        self.hist[i] = obs[0]
+        ground = float(sensor_rng.standard_normal(1)[0]) if self.cfg.ground_speed_sensor else 0.0
+        tk.reset_observation_kernel(i, ground, self.pipeline, self.task, self.tstate, self.res.obs)
 
     def demand(self) -> np.ndarray:
         """The driver's demand (fraction of the torque limit) of every axle at its current time."""
-        if self.n == 1:
-            return np.array([np.interp(self.t[0], self.demand_t[0], self.demand_f[0])])
-        return np.array([np.interp(self.t[i], self.demand_t[i], self.demand_f[i]) for i in range(self.n)])
+        ts = self.tstate
+        return np.array([np.interp(self.t[i], ts.demand_t[i, :ts.demand_n[i]], ts.demand_f[i, :ts.demand_n[i]])
+                         for i in range(self.n)])
 
     def available_torque(self, w) -> np.ndarray:
         """The nameplate envelope ``min(T_max, P_max / |omega_m|)`` [N m] (what the demand is a fraction of)."""
@@ -233,142 +261,52 @@ class EnvCore:
         w = np.abs(v) * self.n_i / self.r
         return np.minimum(demand * self.available_torque(w), np.interp(w, self.cap_w, self.cap_t))
 
-    def _base_obs(self, idx: np.ndarray, ground=None) -> np.ndarray:
-        o = self.out[idx]
-        w_hat = o[:, pl.Q_W_HAT]
-        accel = (w_hat - self.prev_w_hat[idx]) / self.dt
-        cols = [
-            w_hat / self.w_scale,
-            accel / self.a_scale,
-            o[:, pl.Q_TL_HAT] / self.t_max,
-            self.n_i * o[:, pl.Q_TL_HAT] / (2.0 * self.r) / self.f_n_nominal,
-            self.demand()[idx],
-            self.prev_action[idx],
-        ]
-        if self.cfg.ground_speed_sensor:
-            cols.append((o[:, pl.Q_V] + ground * self.cfg.ground_speed_noise) / V_SCALE)
-        if self.cfg.privileged:
-            cols += [o[:, pl.Q_XI], o[:, pl.Q_XI_PEAK], o[:, pl.Q_V] / V_SCALE]
-        return np.clip(np.stack(cols, axis=1), -OBS_CLIP, OBS_CLIP)
-
     def observation(self, idx: np.ndarray) -> np.ndarray:
-        h = self.hist[idx]
-        return h.reshape(len(idx), -1).astype(np.float32)
+        """The current observations of axles ``idx`` (a copy)."""
+        return self.res.obs[idx]
 
     # ------------------------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, rngs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Advance all axles one control step; returns (obs, reward, terminated, truncated).
+        """Advance all axles one control step; returns (obs, reward, terminated, truncated), arrays owned by
+        the core (overwritten by the next step: copy what you keep).
 
-        The step's details for ``info`` are kept and built on demand by :meth:`info_batch` (arrays, the
-        vector env) or :meth:`info_one` (Python scalars, the single env).
+        The step's info is one row per axle of ``self.res.info``; :meth:`info_batch` (arrays, the vector env)
+        and :meth:`info_one` (Python scalars, the single env) build the dicts from it.
         """
-        a = np.asarray(actions, dtype=float).reshape(self.n)
-        if not np.all(np.isfinite(a)):
+        a = np.array(actions, dtype=float).reshape(self.n)
+        if not np.isfinite(a).all():
             raise ValueError(f"ReAdhesion-v0: the action must be finite, got {a.tolist()}")
-        clipped = np.abs(a) > 1.0
-        self.clip_count += clipped
-        a = np.clip(a, -1.0, 1.0)
-        demand = self.demand()
-        t_cmd = a * self.t_max
         if self.n == 1:
             noise = rngs[0].standard_normal((1, self.n_samples, 2))
+            ground = (np.array([rngs[0].standard_normal()]) if self.cfg.ground_speed_sensor else self._no_ground)
         else:
             noise = np.stack([rng.standard_normal((self.n_samples, 2)) for rng in rngs])
-        kernel = pl.control_step_parallel_kernel if self.parallel else pl.control_step_kernel
-        kernel(self.n_samples, t_cmd, noise, self.state, self.model, self.rails, self.sensors, self.out)
-        o = self.out
-        f_demand = self.deliverable_torque(demand, o[:, pl.Q_V]) * self.n_i / (2.0 * self.r)
-        if self.cfg.max_creepage is not None:
-            terminated = np.abs(o[:, pl.Q_XI]) > self.cfg.max_creepage
-        else:
-            terminated = np.zeros(self.n, dtype=bool)
-        truncated = (self.t >= self.durations - 1e-9) & ~terminated
-        terms = reward_terms(o[:, pl.Q_F_MEAN], f_demand, o[:, pl.Q_F_PEAK_MEAN], o[:, pl.Q_XI_MAX],
-                             o[:, pl.Q_XI_PEAK], a, self.prev_action, terminated, self.f_floor)
-        reward = combine(terms, self.cfg.reward)
-        if self.cfg.ground_speed_sensor:
-            ground = np.array([rng.standard_normal() for rng in rngs])
-        else:
-            ground = None
-        self.prev_action = a
-        base = self._base_obs(self.all, ground)
-        self.prev_w_hat = o[:, pl.Q_W_HAT].copy()
-        if self.cfg.history > 1:
-            self.hist[:, 1:] = self.hist[:, :-1]
-        self.hist[:, 0] = base
-        self._last = (t_cmd, demand, f_demand, terms, clipped)
-        return self.observation(self.all), reward, terminated, truncated
-
-    def _condition_name(self, i: int) -> str:
-        s = self.scenarios[i]
-        key = self.t[i] if s.schedule.axis == "time" else self.out[i, pl.Q_S]
-        return s.schedule.segment_name(key)
+            ground = (np.array([rng.standard_normal() for rng in rngs]) if self.cfg.ground_speed_sensor
+                      else self._no_ground)
+        self._kernel(a, noise, ground, self.pipeline, self.task, self.tstate, self.res)
+        r = self.res
+        return r.obs, r.reward, r.terminated, r.truncated
 
     def info_one(self, i: int) -> dict:
         """The last step's info for axle ``i`` as Python scalars (keys carry units)."""
-        o = self.out[i]
-        t_cmd, demand, f_demand, terms, clipped = self._last
-        k = self.n_i / (2.0 * self.r)
-        info = {name: float(o[col]) for name, col in _INFO_COLUMNS}
-        info["time_s"] = float(self.t[i])
-        info["adhesion_force_est_n"] = k * float(o[pl.Q_TL_HAT])
-        info["adhesion_force_est_std_n"] = k * float(np.sqrt(max(o[pl.Q_TL_VAR], 0.0)))
-        info["demand_fraction"] = float(demand[i])
-        info["demand_force_n"] = float(f_demand[i])
-        info["target_force_n"] = float(terms["f_target"][i])
-        info["torque_cmd_nm"] = float(t_cmd[i])
-        info["condition"] = self._condition_name(i)
-        info["action_clipped"] = bool(clipped[i])
+        row = self.res.info[i].tolist()
+        info = dict(zip(tk.INFO_FIELDS, row, strict=False))
+        info["condition"] = self._segment_names[i][int(row[tk.I_SEGMENT])]
+        info["action_clipped"] = row[tk.I_CLIPPED] > 0.0
         info["action_clip_count"] = int(self.clip_count[i])
-        info["reward_terms"] = {n: float(terms[n][i]) for n in REWARD_TERM_NAMES}
+        info["reward_terms"] = dict(zip(TERM_NAMES, row[tk.I_TERMS:tk.I_CLIPPED], strict=True))
         return info
 
     def info_batch(self) -> dict:
-        """The last step's info for all axles as arrays."""
-        o = self.out
-        t_cmd, demand, f_demand, terms, clipped = self._last
-        k = self.n_i / (2.0 * self.r)
-        info = {name: o[:, col].copy() for name, col in _INFO_COLUMNS}
-        info["time_s"] = self.t.copy()
-        info["adhesion_force_est_n"] = k * o[:, pl.Q_TL_HAT]
-        info["adhesion_force_est_std_n"] = k * np.sqrt(np.maximum(o[:, pl.Q_TL_VAR], 0.0))
-        info["demand_fraction"] = demand
-        info["demand_force_n"] = f_demand
-        info["target_force_n"] = terms["f_target"]
-        info["torque_cmd_nm"] = t_cmd
-        info["condition"] = np.array([self._condition_name(i) for i in range(self.n)])
-        info["action_clipped"] = clipped
+        """The last step's info for all axles as arrays (views of one copy of the info rows)."""
+        rows = self.res.info.copy()
+        info = {name: rows[:, j] for j, name in enumerate(tk.INFO_FIELDS)}
+        seg = rows[:, tk.I_SEGMENT].astype(np.int64)
+        info["condition"] = np.array([self._segment_names[i][seg[i]] for i in range(self.n)])
+        info["action_clipped"] = rows[:, tk.I_CLIPPED] > 0.0
         info["action_clip_count"] = self.clip_count.copy()
-        info["reward_terms"] = {n: terms[n] for n in REWARD_TERM_NAMES}
+        info["reward_terms"] = {n: rows[:, tk.I_TERMS + k] for k, n in enumerate(TERM_NAMES)}
         return info
 
 
-REWARD_TERM_NAMES = ("traction", "creep", "past_peak", "torque_rate", "termination")
-
-# info keys read straight from the pipeline's outputs (units in the names).
-_INFO_COLUMNS = (
-    ("creepage", pl.Q_XI),
-    ("max_creepage_step", pl.Q_XI_MAX),
-    ("slip_speed_mps", pl.Q_SLIP),
-    ("max_slip_speed_step_mps", pl.Q_SLIP_MAX),
-    ("adhesion_force_n", pl.Q_F),
-    ("adhesion_force_mean_n", pl.Q_F_MEAN),
-    ("peak_force_n", pl.Q_F_PEAK),
-    ("peak_force_mean_n", pl.Q_F_PEAK_MEAN),
-    ("peak_creepage", pl.Q_XI_PEAK),
-    ("vehicle_speed_mps", pl.Q_V),
-    ("position_m", pl.Q_S),
-    ("mu_0", pl.Q_MU0),
-    ("motor_speed_radps", pl.Q_W),
-    ("motor_speed_est_radps", pl.Q_W_HAT),
-    ("motor_torque_nm", pl.Q_TE),
-    ("load_torque_nm", pl.Q_TL),
-    ("load_torque_est_nm", pl.Q_TL_HAT),
-    ("torque_ref_nm", pl.Q_TREF),
-    ("voltage_modulation", pl.Q_UMOD),
-    ("wear_increment_j", pl.Q_WEAR),
-    ("time_past_peak_s", pl.Q_PAST_PEAK),
-    ("estimator_nis", pl.Q_NIS),
-    ("estimator_trace_p", pl.Q_TRACE_P),
-    ("estimator_recoveries", pl.Q_RECOVER),
-)
+REWARD_TERM_NAMES = TERM_NAMES

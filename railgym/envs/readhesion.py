@@ -198,7 +198,7 @@ class ReAdhesionEnv(gym.Env):
             self._trace = self._trace[-600:]
             if self.render_mode == "human":
                 self.render()
-        return obs[0], float(reward[0]), bool(term[0]), bool(trunc[0]), info
+        return obs[0].copy(), float(reward[0]), bool(term[0]), bool(trunc[0]), info
 
     def render(self):
         if self.render_mode is None:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
+import numba as nb
 import numpy as np
 
 from railgym._validation import check_nonnegative
@@ -49,20 +50,53 @@ class RewardWeights:
         return (-low, self.traction)
 
 
+#: The reward's terms, in the order of ``RewardWeights``' fields and of :func:`reward_kernel`'s output.
+TERM_NAMES = ("traction", "creep", "past_peak", "torque_rate", "termination")
+R_TRACTION, R_CREEP, R_PAST, R_RATE, R_TERM = range(len(TERM_NAMES))
+
+
+def weight_vector(w: RewardWeights) -> np.ndarray:
+    """The weights in ``TERM_NAMES`` order, for the compiled step."""
+    return np.array([getattr(w, n) for n in TERM_NAMES], dtype=float)
+
+
+@nb.njit(cache=True)
+def reward_kernel(f_mean, f_demand, f_peak, xi_max, xi_peak, action, prev_action, terminated, f_floor, weights,
+                  terms):
+    """One axle's reward (the module doc); writes the unweighted terms (``TERM_NAMES``) into ``terms`` and
+    returns (reward, F_target)."""
+    f_target = max(min(f_demand, f_peak), f_floor)
+    terms[R_TRACTION] = min(max(1.0 - abs(f_mean - f_target) / f_target, -1.0), 1.0)
+    excess = abs(xi_max) / max(xi_peak, 1e-6) - 1.0
+    terms[R_CREEP] = -min(max(excess, 0.0), 5.0)
+    terms[R_PAST] = -(1.0 if excess > 0.0 else 0.0)
+    terms[R_RATE] = -((action - prev_action) ** 2)
+    terms[R_TERM] = -(1.0 if terminated else 0.0)
+    r = weights[R_TRACTION] * terms[R_TRACTION]
+    for k in range(R_CREEP, len(TERM_NAMES)):
+        r = r + weights[k] * terms[k]
+    return r, f_target
+
+
 def reward_terms(f_mean, f_demand, f_peak, xi_max, xi_peak, action, prev_action, terminated, f_floor):
-    """The unweighted terms (arrays of shape (N,)) of the module doc."""
-    f_target = np.maximum(np.minimum(f_demand, f_peak), f_floor)
-    r_traction = np.clip(1.0 - np.abs(f_mean - f_target) / f_target, -1.0, 1.0)
-    excess = np.abs(xi_max) / np.maximum(xi_peak, 1e-6) - 1.0
-    r_creep = -np.minimum(np.maximum(excess, 0.0), 5.0)
-    r_past = -(excess > 0.0).astype(float)
-    r_rate = -((action - prev_action) ** 2)
-    r_term = -np.asarray(terminated, dtype=float)
-    return {"traction": r_traction, "creep": r_creep, "past_peak": r_past, "torque_rate": r_rate,
-            "termination": r_term,
-            "f_target": f_target}
+    """The unweighted terms (arrays of shape (N,)) of the module doc, and ``f_target``."""
+    arrays = [np.asarray(v, dtype=float).reshape(-1) for v in (f_mean, f_demand, f_peak, xi_max, xi_peak, action,
+                                                                prev_action)]
+    term = np.asarray(terminated, dtype=bool).reshape(-1)
+    n = arrays[0].size
+    out = np.zeros((n, len(TERM_NAMES)))
+    f_target = np.zeros(n)
+    for i in range(n):
+        _, f_target[i] = reward_kernel(*(v[i] for v in arrays), bool(term[i]), float(f_floor),
+                                       np.zeros(len(TERM_NAMES)), out[i])
+    terms = {name: out[:, k] for k, name in enumerate(TERM_NAMES)}
+    terms["f_target"] = f_target
+    return terms
 
 
 def combine(terms: dict, w: RewardWeights) -> np.ndarray:
-    return (w.traction * terms["traction"] + w.creep * terms["creep"] + w.past_peak * terms["past_peak"]
-            + w.torque_rate * terms["torque_rate"] + w.termination * terms["termination"])
+    """The weighted sum of the terms (as :func:`reward_kernel` sums them)."""
+    r = w.traction * terms["traction"]
+    for name in TERM_NAMES[1:]:
+        r = r + getattr(w, name) * terms[name]
+    return r

@@ -65,8 +65,7 @@ class RailVecEnv(VecEnv):
             for i in np.flatnonzero(dones):
                 infos[i] = {"terminal_observation": obs[i].copy(), "TimeLimit.truncated": bool(trunc[i])}
                 self._reset_index(int(i))
-            obs = self.core.observation(self.core.all)
-        return obs, reward.astype(np.float32), dones, infos
+        return obs.copy(), reward.astype(np.float32), dones, infos
 
     def close(self) -> None:
         pass

@@ -80,6 +80,7 @@ class ReAdhesionVectorEnv(VectorEnv):
         a[resetting] = 0.0  # ignored: these sub-envs are reset after the batched step
         obs, reward, term, trunc = self.core.step(a, self._sensor_rngs)
         info = self.core.info_batch()
+        obs, reward, term, trunc = obs.copy(), reward.copy(), term.copy(), trunc.copy()
         if resetting.any():
             for i in np.flatnonzero(resetting):
                 self._reset_index(int(i), None)
