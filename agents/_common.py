@@ -2,8 +2,9 @@
 batched controller memory (the predictor protocol's ``state``) and a wheel-slip detector.
 
 Every baseline reads only the observation at run time. The constants below are read once from the env at
-construction (``Scales.from_env``): they are the drive's and the drivetrain's nameplate data (torque and
-power limits, gear ratio, wheel radius, inertia, the control period), which any traction controller knows.
+construction (``Scales.from_env``, from the env's public ``nameplate``): they are the drive's and the
+drivetrain's nameplate data (torque and power limits, gear ratio, wheel radius, inertia, the control period),
+which any traction controller knows.
 """
 
 from __future__ import annotations
@@ -50,10 +51,11 @@ class Scales:
 
     @classmethod
     def from_env(cls, env) -> Scales:
-        core = env.unwrapped.core
-        return cls(w_scale=float(core.w_scale), a_scale=float(core.a_scale), t_max=float(core.t_max),
-                   p_max=float(core.p_max), f_n=float(core.f_n_nominal), n_i=float(core.n_i), r=float(core.r),
-                   dt=float(core.dt), obs_dim=int(core.obs_dim_base))
+        """From the env's public nameplate (``env.unwrapped.nameplate``; a vector env's ``nameplate``)."""
+        npl = getattr(env, "unwrapped", env).nameplate
+        return cls(w_scale=npl.speed_scale, a_scale=npl.accel_scale, t_max=npl.torque_limit, p_max=npl.power_limit,
+                   f_n=npl.f_n, n_i=npl.gear_ratio, r=npl.wheel_radius, dt=npl.dt, obs_dim=npl.frame_size,
+                   v_scale=npl.v_scale)
 
     def available_fraction(self, omega_m: np.ndarray) -> np.ndarray:
         """The drive's torque limit ``min(T_max, P_max / |omega_m|)`` as a fraction of ``T_max``."""

@@ -5,8 +5,11 @@
 
 Measured after a warm-up (numba compilation excluded), constant action 0.4 on the `dry` scenario with no
 termination, control_period 0.01 s: the single env through ``gym.make`` (with Gymnasium's wrappers) and
-unwrapped, for each estimator; the native vector env and the SB3 VecEnv adapter for N = 8 and 32 in
-aggregate. Prints a markdown table and writes JSON.
+unwrapped, for each estimator; the native vector env and the SB3 VecEnv adapter for N = 2, 8 and 32 in
+aggregate (serial and ``parallel=True``). In the same run, for comparison, gym-electric-motor's
+``Cont-TC-SCIM-v0`` (a squirrel-cage induction motor with continuous current control, 0.1 ms per step,
+constant action 0.1) when it is installed (``pip install gym-electric-motor==3.0.3``: a benchmark-only
+requirement; without it the row is skipped with a message). Prints a markdown table and writes JSON.
 """
 
 from __future__ import annotations
@@ -60,6 +63,30 @@ def time_vector(venv, n: int, steps: int, sb3: bool) -> float:
     return time.perf_counter() - t0
 
 
+def time_gem(steps: int) -> dict | None:
+    """gym-electric-motor's Cont-TC-SCIM-v0 under the same loop, or None when it is not installed."""
+    try:
+        import gym_electric_motor as gem
+    except ImportError:
+        print("gym-electric-motor is not installed (pip install gym-electric-motor==3.0.3): its row is skipped")
+        return None
+    env = gem.make("Cont-TC-SCIM-v0")
+    tau = float(env.unwrapped.physical_system.tau)
+    a = np.full(env.action_space.shape, 0.1, dtype=np.float32)
+    env.reset(seed=0)
+    for _ in range(50):
+        env.step(a)
+    env.reset(seed=1)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    wall = time.perf_counter() - t0
+    return {"what": f"gym-electric-motor {gem.__version__} Cont-TC-SCIM-v0 (tau = {tau:g} s)", "envs": 1,
+            "steps_per_s": steps / wall, "sim_s_per_wall_s": steps * tau / wall}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=3000)
@@ -73,7 +100,10 @@ def main(argv=None) -> int:
             wall = time_single(env, args.steps)
             rows.append({"what": f"single env, {est}, {'gym.make' if wrapped else 'unwrapped'}", "envs": 1,
                          "steps_per_s": args.steps / wall, "sim_s_per_wall_s": args.steps * dt / wall})
-    for n in (8, 32):
+    gem_row = time_gem(args.steps)
+    if gem_row is not None:
+        rows.append(gem_row)
+    for n in (2, 8, 32):
         steps = max(args.steps // n, 50)
         for kind, par in (("vector env", False), ("vector env", True), ("SB3 VecEnv", False)):
             sb3 = kind == "SB3 VecEnv"
@@ -86,9 +116,15 @@ def main(argv=None) -> int:
     print("|---|---|---|")
     for r in rows:
         print(f"| {r['what']} | {r['steps_per_s']:,.0f} | {r['sim_s_per_wall_s']:.1f} |")
+    ratio = None
+    if gem_row is not None:
+        ours = next(r for r in rows if r["what"] == "single env, ekf, gym.make")
+        ratio = ours["sim_s_per_wall_s"] / gem_row["sim_s_per_wall_s"]
+        print(f"\nsingle env (EKF, gym.make) / gym-electric-motor, simulated s per wall s: {ratio:,.0f}x")
     meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
             "load_average_1min": os.getloadavg()[0], "command": "python benchmarks/bench_env.py",
-            "numba_threads": int(__import__("numba").config.NUMBA_NUM_THREADS), "control_period_s": dt}
+            "numba_threads": int(__import__("numba").config.NUMBA_NUM_THREADS), "control_period_s": dt,
+            "ratio_to_gym_electric_motor": ratio}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))

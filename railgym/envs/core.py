@@ -36,9 +36,45 @@ BASE_OBS = ("omega_m_est", "accel_est", "load_torque_est", "adhesion_coeff_est",
 PRIVILEGED_OBS = ("privileged_creepage", "privileged_peak_creepage", "privileged_vehicle_speed")
 
 
+_FLOAT_OPTIONS = ("control_period", "ground_speed_noise", "max_creepage", "ukf_alpha", "ukf_beta", "ukf_kappa")
+_BOOL_OPTIONS = ("ground_speed_sensor", "privileged")
+
+
+def as_bool(owner: str, name: str, value) -> bool:
+    """``value`` as a Python bool (``bool`` or ``numpy.bool_``), else a ValueError naming ``name``."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ValueError(f"{owner}: {name} must be True or False, got {value!r}")
+
+
+def as_int(owner: str, name: str, value, lo: int, hi: int) -> int:
+    """``value`` as a Python int in [lo, hi] (``int`` or a numpy integer, not a bool), else a ValueError."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and lo <= value <= hi:
+        return int(value)
+    raise ValueError(f"{owner}: {name} must be an integer in [{lo}, {hi}], got {value!r}")
+
+
 @dataclass(frozen=True, kw_only=True)
 class EnvConfig:
-    """Options of ``railgym/ReAdhesion-v0`` (see the env's docstring for their meaning)."""
+    """Options of ``railgym/ReAdhesion-v0``: ``gym.make("railgym/ReAdhesion-v0", **options)`` takes these
+    fields as keyword arguments (numpy scalars are accepted where Python numbers and bools are).
+
+    | option | default | meaning |
+    |---|---|---|
+    | preset | "traction" | the drive, motor, drivetrain, contact and estimator tuning: "traction", "paper" |
+    | scenario | "paper" | a name of ``list_scenarios()``, "random", "random:N", a .yaml/.json path, a Scenario |
+    | estimator | "ekf" | the estimator inside the step: "ekf", "ukf", "oracle" (the truth, ablations only) |
+    | discretisation | "rk4" | the estimator's model step: "euler", "rk4", "rk4x2", "rk4x4" (RK4 substeps) |
+    | control_period | 0.01 | [s] a whole multiple of the drive's sample period, in [1e-4, 1] |
+    | flux_source | "estimator" | where the drive takes its flux angle and speed: "estimator" or "true" |
+    | ground_speed_sensor | False | append a noisy ground-speed measurement to each frame |
+    | ground_speed_noise | 0.05 | [m/s] its standard deviation, in [0, 5] |
+    | privileged | False | append the true creepage, peak creepage and vehicle speed (ceiling controllers) |
+    | history | 1 | stacked observation frames, newest first, 1-64 |
+    | reward | RewardWeights() | the reward weights (a RewardWeights or a dict of its fields) |
+    | max_creepage | 1.0 | runaway-slip termination threshold on abs(creepage), in (0, 100], or None |
+    | ukf_alpha, ukf_beta, ukf_kappa | 1, 0, 1 | the UKF's sigma-point parameters |
+    """
 
     preset: str = "traction"
     scenario: object = "paper"
@@ -58,19 +94,20 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         owner = "ReAdhesion-v0"
+        for name in _FLOAT_OPTIONS:
+            v = getattr(self, name)
+            if isinstance(v, (np.integer, np.floating)) and not isinstance(v, np.bool_):
+                object.__setattr__(self, name, float(v))
+        for name in _BOOL_OPTIONS:
+            object.__setattr__(self, name, as_bool(owner, name, getattr(self, name)))
+        object.__setattr__(self, "history", as_int(owner, "history", self.history, 1, 64))
         check_choice(owner, "preset", self.preset, tuple(PRESETS))
         check_choice(owner, "estimator", self.estimator, tuple(pl.ESTIMATORS))
         check_choice(owner, "discretisation", self.discretisation, tuple(DISCRETISATIONS))
         check_choice(owner, "flux_source", self.flux_source, ("estimator", "true"))
         check_positive(owner, "control_period", self.control_period)
         check_range(owner, "control_period", self.control_period, 1e-4, 1.0)
-        if not isinstance(self.ground_speed_sensor, bool):
-            raise ValueError(f"{owner}: ground_speed_sensor must be True or False, got {self.ground_speed_sensor!r}")
         check_range(owner, "ground_speed_noise", self.ground_speed_noise, 0.0, 5.0)
-        if not isinstance(self.privileged, bool):
-            raise ValueError(f"{owner}: privileged must be True or False, got {self.privileged!r}")
-        if not isinstance(self.history, int) or isinstance(self.history, bool) or not 1 <= self.history <= 64:
-            raise ValueError(f"{owner}: history must be an integer in [1, 64], got {self.history!r}")
         object.__setattr__(self, "reward", from_mapping(RewardWeights, self.reward, f"{owner}: reward"))
         if self.max_creepage is not None:
             check_range(owner, "max_creepage", self.max_creepage, 0.0, 100.0, lo_open=True)
@@ -85,6 +122,80 @@ class EnvConfig:
         if self.history == 1:
             return base
         return tuple(f"{n}[t-{k}]" for k in range(self.history) for n in base)
+
+
+@dataclass(frozen=True)
+class Nameplate:
+    """What a controller may know of the drive, the drivetrain and the env's scales (SI units); constant for
+    an env's lifetime. ``env.unwrapped.nameplate`` (single env), ``venv.nameplate`` (vector envs).
+
+    | field | unit | meaning |
+    |---|---|---|
+    | torque_limit | N m | the drive's torque limit T_max (action 1.0) |
+    | power_limit | W | the drive's power limit P_max (torque limit P_max / abs(omega_m) above it) |
+    | gear_ratio | - | n_i, motor speed / wheel speed |
+    | wheel_radius | m | r |
+    | j_eqv | kg m^2 | the drivetrain's inertia at the motor shaft |
+    | dt | s | the control period |
+    | sample_period | s | the drive's sample period |
+    | f_n | N | the nominal wheel load (observation 3 is the adhesion force over it) |
+    | speed_scale | rad/s | observation 0 x speed_scale = omega_m (the motor speed at v_scale) |
+    | accel_scale | rad/s^2 | observation 1 x accel_scale = d omega_m / dt (T_max / J_eqv) |
+    | v_scale | m/s | speed normalisation of the ground-speed and privileged speed entries |
+    | obs_clip | - | every observation entry is clipped to [-obs_clip, obs_clip] |
+    | frame_size | - | entries per observation frame (the observation holds ``history`` frames) |
+    """
+
+    torque_limit: float
+    power_limit: float
+    gear_ratio: float
+    wheel_radius: float
+    j_eqv: float
+    dt: float
+    sample_period: float
+    f_n: float
+    speed_scale: float
+    accel_scale: float
+    v_scale: float
+    obs_clip: float
+    frame_size: int
+
+    @property
+    def force_per_torque(self) -> float:
+        """Adhesion force per wheel per N m of motor torque, ``n_i / (2 r)`` [1/m] (eq. 18)."""
+        return self.gear_ratio / (2.0 * self.wheel_radius)
+
+    def available_torque(self, omega_m):
+        """The nameplate envelope ``min(T_max, P_max / abs(omega_m))`` [N m] at motor speed ``omega_m``."""
+        return np.minimum(self.torque_limit, self.power_limit / np.maximum(np.abs(omega_m), 1e-9))
+
+
+def as_actions(actions, n: int) -> np.ndarray:
+    """The actions of ``n`` axles as a fresh float64 ``(n,)`` array: real numbers (no strings, bytes, complex or
+    bools), finite, of shape ``(n,)`` or ``(n, 1)`` (a single env: any one-element array). Else a
+    TypeError / ValueError naming the action."""
+    arr = np.asarray(actions)
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"ReAdhesion-v0: the action must be real numbers (a float array), got dtype {arr.dtype}")
+    if n == 1:
+        if arr.size != 1:
+            raise ValueError(f"ReAdhesion-v0: the action must hold one value, got shape {arr.shape}")
+    elif arr.shape not in ((n,), (n, 1)):
+        raise ValueError(f"ReAdhesion-v0: the actions must have shape ({n}, 1), got {arr.shape}")
+    a = arr.astype(float).reshape(n)
+    if not np.isfinite(a).all():
+        raise ValueError(f"ReAdhesion-v0: the action must be finite, got {a.tolist()}")
+    return a
+
+
+def _entry_point(dispatcher, args):
+    """The compiled entry point of ``dispatcher`` for the types of ``args``.
+
+    Calling it skips numba's per-call type dispatch, which costs ~10 us for the step's named tuples (more than
+    the rest of the Python side); the arrays inside them keep their types for the core's lifetime (the demand
+    tables are reallocated with the same types).
+    """
+    return dispatcher.compile(tuple(numba.typeof(a) for a in args))
 
 
 class EnvCore:
@@ -146,7 +257,7 @@ class EnvCore:
         self.durations = np.full(n, np.inf)
         self._demand_tables(2)
         # parallel=True spreads a batch over numba's threads (a single axle stays on the calling thread).
-        self.parallel = bool(parallel) and n >= 2 and numba.get_num_threads() > 1
+        self.parallel = as_bool("ReAdhesion-v0", "parallel", parallel) and n >= 2 and numba.get_num_threads() > 1
         self.all = np.arange(n)
         self._last = None
         # The named structures the compiled pipeline reads (views of the arrays above).
@@ -165,8 +276,14 @@ class EnvCore:
         self.res = tk.StepOutputs(np.zeros((n, dim), np.float32), np.zeros(n), np.zeros(n, dtype=bool),
                                   np.zeros(n, dtype=bool), np.zeros((n, tk.INFO_SIZE)))
         self._kernel = tk.env_step_parallel_kernel if self.parallel else tk.env_step_kernel
+        self._entry = None
         self._no_ground = np.zeros(n)
         self._segment_names: list[list[str]] = [[""]] * n
+        self.nameplate = Nameplate(
+            torque_limit=float(self.t_max), power_limit=float(self.p_max), gear_ratio=float(self.n_i),
+            wheel_radius=float(self.r), j_eqv=float(dt_par.j_eqv), dt=float(self.dt), sample_period=float(self.ts),
+            f_n=float(self.f_n_nominal), speed_scale=float(self.w_scale), accel_scale=float(self.a_scale),
+            v_scale=V_SCALE, obs_clip=OBS_CLIP, frame_size=int(self.obs_dim_base))
 
     def _demand_tables(self, k: int) -> None:
         """(Re)allocate the padded demand tables for up to ``k`` points per axle."""
@@ -266,16 +383,14 @@ class EnvCore:
         return self.res.obs[idx]
 
     # ------------------------------------------------------------------------------------------------
-    def step(self, actions: np.ndarray, rngs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def step(self, actions, rngs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Advance all axles one control step; returns (obs, reward, terminated, truncated), arrays owned by
         the core (overwritten by the next step: copy what you keep).
 
         The step's info is one row per axle of ``self.res.info``; :meth:`info_batch` (arrays, the vector env)
         and :meth:`info_one` (Python scalars, the single env) build the dicts from it.
         """
-        a = np.array(actions, dtype=float).reshape(self.n)
-        if not np.isfinite(a).all():
-            raise ValueError(f"ReAdhesion-v0: the action must be finite, got {a.tolist()}")
+        a = as_actions(actions, self.n)
         if self.n == 1:
             noise = rngs[0].standard_normal((1, self.n_samples, 2))
             ground = (np.array([rngs[0].standard_normal()]) if self.cfg.ground_speed_sensor else self._no_ground)
@@ -283,7 +398,10 @@ class EnvCore:
             noise = np.stack([rng.standard_normal((self.n_samples, 2)) for rng in rngs])
             ground = (np.array([rng.standard_normal() for rng in rngs]) if self.cfg.ground_speed_sensor
                       else self._no_ground)
-        self._kernel(a, noise, ground, self.pipeline, self.task, self.tstate, self.res)
+        args = (a, noise, ground, self.pipeline, self.task, self.tstate, self.res)
+        if self._entry is None:
+            self._entry = _entry_point(self._kernel, args)
+        self._entry(*args)
         r = self.res
         return r.obs, r.reward, r.terminated, r.truncated
 

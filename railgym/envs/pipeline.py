@@ -1,12 +1,13 @@
-"""The compiled control-step pipeline shared by the single env, the vector env and the experiments.
+"""The compiled control-step pipeline of the single env, the vector env and the SB3 VecEnv.
 
-One call advances N independent axles by one control step. Inside, for each drive sample of period T_s:
+One call advances N independent axles by one control step: for each drive sample of period T_s it runs
+the drive sample shared with the Simulator and the experiments (``railgym.physics.sample``):
 
     flux source (estimator or truth) -> RFOC torque drive (measured currents) -> held voltage
     -> plant RK4 substeps -> current sensors (seeded noise) -> estimator step (EKF / UKF / oracle)
 
-and the truth needed for evaluation is accumulated (adhesion impulse, wear, time past the adhesion peak,
-maximum creepage). Python only prepares the arrays and reads the outputs; nothing inside runs Python.
+and accumulates the truth needed for the reward and evaluation (adhesion impulse, wear, time past the
+adhesion peak, maximum creepage). ``railgym.envs.task`` wraps it into the whole compiled env step.
 """
 
 from __future__ import annotations
@@ -34,7 +35,6 @@ from railgym.physics.plant import (
     X_V,
     X_W,
     RailTables,
-    plant_outputs_kernel,
 )
 from railgym.physics.sample import (
     E_TL,
@@ -65,19 +65,9 @@ OUT_FIELDS = ("w_hat", "tl_hat", "tl_var", "xi", "slip", "f", "f_mean", "v", "s"
 OUT_SIZE = len(OUT_FIELDS)
 
 
-class EnvModel(NamedTuple):
-    """The constants of N axles: ``plant`` (N, plant vector) per axle (the scenario sets the wheel load and the
-    vehicle), the rest shared (see :class:`railgym.physics.sample.SampleModel`)."""
-
-    plant: np.ndarray
-    drive: np.ndarray
-    est_motor: np.ndarray
-    est_q: np.ndarray
-    est_r: np.ndarray
-    ukf: np.ndarray
-    estimator: int
-    disc: int
-    flux_source: int
+#: The constants of N axles: a :class:`railgym.physics.sample.SampleModel` whose ``plant`` is (N, plant
+#: vector), one row per axle (the scenario sets the wheel load and the vehicle), the rest shared.
+EnvModel = SampleModel
 
 
 class EnvState(NamedTuple):
@@ -125,9 +115,9 @@ def axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, out)
     sens = Sensors(sensors.offsets[i], sensors.quant)
     x, p = s.x, m.plant
     ts = m.drive[D_TS]
-    # The adhesion peak at the start of the step sets the "past the peak" threshold for the step.
-    plant_outputs_kernel(st.t[i], x, p, rail, b.cond, b.outs)
-    xi_star, f_star0 = peak_kernel(x[X_V], p[P_VREG], p[P_FN], p[P_EPS], b.cond, PEAK_MAX_CREEPAGE)
+    # The adhesion peak at the start of the step sets the "past the peak" threshold for the step. It is the
+    # peak at the end of the previous step (or of the reset): the same state, time and rail condition.
+    xi_star, f_star0 = out[i, Q_XI_PEAK], out[i, Q_F_PEAK]
     past = 0.0
     xi_max = 0.0
     slip_max = 0.0

@@ -7,8 +7,9 @@ from dataclasses import fields
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
-from railgym.envs.core import OBS_CLIP, EnvConfig, EnvCore
+from railgym.envs.core import OBS_CLIP, EnvConfig, EnvCore, Nameplate
 
 _CONFIG_FIELDS = tuple(f.name for f in fields(EnvConfig))
 
@@ -157,6 +158,10 @@ class ReAdhesionEnv(gym.Env):
         #: Names of the observation entries (newest frame first with history > 1).
         self.obs_names = self.config.obs_names
         self._sensor_rng: np.random.Generator | None = None
+        self._rngs: list[np.random.Generator] = []
+        # Why step() may not run now (None: it may): before the first reset, after a failed reset, after the
+        # episode's end.
+        self._not_ready: str | None = "call reset() before step()"
         self._trace: list[dict] = []
         self._fig = None
 
@@ -164,7 +169,14 @@ class ReAdhesionEnv(gym.Env):
     def scenario(self):
         return self.core.scenarios[0]
 
+    @property
+    def nameplate(self) -> Nameplate:
+        """The drive's and the env's constants a controller may use (:class:`railgym.envs.core.Nameplate`)."""
+        return self.core.nameplate
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        # A reset that fails (bad seed, options or scenario) leaves the env unusable until a reset succeeds.
+        self._not_ready = "the last reset() failed; call reset() again before step()"
         super().reset(seed=seed)
         scen_rng, self._sensor_rng = spawn_rngs(self.np_random)
         scenario = None
@@ -176,6 +188,8 @@ class ReAdhesionEnv(gym.Env):
 
             scenario = get_scenario(options["scenario"])
         self.core.reset_one(0, scen_rng, self._sensor_rng, scenario)
+        self._rngs = [self._sensor_rng]
+        self._not_ready = None
         self._trace = []
         obs = self.core.observation(np.array([0]))[0]
         info = {"scenario": self.scenario.name, "time_s": 0.0}
@@ -184,12 +198,11 @@ class ReAdhesionEnv(gym.Env):
         return obs, info
 
     def step(self, action):
-        if self._sensor_rng is None:
-            raise RuntimeError("ReAdhesion-v0: call reset() before step()")
-        a = np.asarray(action, dtype=float).reshape(-1)
-        if a.size != 1:
-            raise ValueError(f"ReAdhesion-v0: the action must hold one value, got shape {np.shape(action)}")
-        obs, reward, term, trunc = self.core.step(a, [self._sensor_rng])
+        if self._not_ready is not None:
+            raise ResetNeeded(f"ReAdhesion-v0: {self._not_ready}")
+        obs, reward, term, trunc = self.core.step(action, self._rngs)
+        if term[0] or trunc[0]:
+            self._not_ready = "the episode has ended (terminated or truncated); call reset() before step()"
         info = self.core.info_one(0)
         if self.render_mode is not None:
             self._trace.append({k: info[k] for k in ("time_s", "creepage", "peak_creepage", "adhesion_force_n",

@@ -14,7 +14,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from railgym.envs.core import OBS_CLIP, EnvCore
+from railgym.envs.core import OBS_CLIP, EnvCore, Nameplate, as_actions, as_int
 from railgym.envs.readhesion import make_config, spawn_rngs
 
 
@@ -22,8 +22,7 @@ class RailVecEnv(VecEnv):
     """``RailVecEnv(num_envs, **env_options)``: the options of ``railgym/ReAdhesion-v0``."""
 
     def __init__(self, num_envs: int = 1, parallel: bool = False, **kwargs):
-        if not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        num_envs = as_int("RailVecEnv", "num_envs", num_envs, 1, 1 << 20)
         self.config = make_config(kwargs)
         self.core = EnvCore(num_envs, self.config, parallel=parallel)
         dim = self.core.obs_dim_base * self.config.history
@@ -35,6 +34,11 @@ class RailVecEnv(VecEnv):
         self._sensor_rngs: list = [None] * num_envs
         self._pending_seeds: list = [None] * num_envs
         self._actions = np.zeros((num_envs, 1))
+
+    @property
+    def nameplate(self) -> Nameplate:
+        """The drive's and the env's constants a controller may use (:class:`railgym.envs.core.Nameplate`)."""
+        return self.core.nameplate
 
     # --- SB3 VecEnv API ------------------------------------------------------------------------------
     def seed(self, seed: int | None = None):
@@ -55,10 +59,10 @@ class RailVecEnv(VecEnv):
         return self.core.observation(self.core.all)
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions, dtype=float).reshape(self.num_envs, 1)
+        self._actions = as_actions(actions, self.num_envs)
 
     def step_wait(self):
-        obs, reward, term, trunc = self.core.step(self._actions[:, 0], self._sensor_rngs)
+        obs, reward, term, trunc = self.core.step(self._actions, self._sensor_rngs)
         dones = term | trunc
         infos: list[dict] = [{} for _ in range(self.num_envs)]
         if dones.any():

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from railgym.envs.core import OBS_CLIP, EnvCore
+from railgym.envs.core import OBS_CLIP, EnvCore, Nameplate, as_actions, as_int
 from railgym.envs.readhesion import ReAdhesionEnv, make_config, spawn_rngs
 
 
@@ -25,8 +26,7 @@ class ReAdhesionVectorEnv(VectorEnv):
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, parallel: bool = False, **kwargs):
-        if not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        num_envs = as_int("ReAdhesionVectorEnv", "num_envs", num_envs, 1, 1 << 20)
         if render_mode is not None:
             raise ValueError("the vector env does not render; use the single env (render_mode='rgb_array')")
         self.config = make_config(kwargs)
@@ -41,6 +41,7 @@ class ReAdhesionVectorEnv(VectorEnv):
         self._np_randoms = [seeding.np_random(None)[0] for _ in range(num_envs)]
         self._sensor_rngs: list[np.random.Generator] | None = None
         self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._ready = False
         self.spec = None
 
     def _reset_index(self, i: int, seed: int | None) -> None:
@@ -50,7 +51,14 @@ class ReAdhesionVectorEnv(VectorEnv):
         self._sensor_rngs[i] = sensor_rng
         self.core.reset_one(i, scen_rng, sensor_rng)
 
+    @property
+    def nameplate(self) -> Nameplate:
+        """The drive's and the env's constants a controller may use (:class:`railgym.envs.core.Nameplate`)."""
+        return self.core.nameplate
+
     def reset(self, *, seed=None, options=None):
+        # A reset that fails leaves the env unusable until a reset succeeds.
+        self._ready = False
         if options:
             raise ValueError("ReAdhesionVectorEnv.reset takes no options")
         if seed is None:
@@ -66,16 +74,14 @@ class ReAdhesionVectorEnv(VectorEnv):
         for i, s in enumerate(seeds):
             self._reset_index(i, s)
         self._autoreset[:] = False
+        self._ready = True
         obs = self.core.observation(np.arange(self.num_envs))
         return obs, {"scenario": np.array([s.name for s in self.core.scenarios])}
 
     def step(self, actions):
-        if self._sensor_rngs is None:
-            raise RuntimeError("ReAdhesionVectorEnv: call reset() before step()")
-        a = np.asarray(actions, dtype=float).reshape(self.num_envs, -1)
-        if a.shape[1] != 1:
-            raise ValueError(f"actions must have shape ({self.num_envs}, 1), got {np.shape(actions)}")
-        a = a[:, 0].copy()
+        if not self._ready:
+            raise ResetNeeded("ReAdhesionVectorEnv: call reset() before step() (none made, or the last one failed)")
+        a = as_actions(actions, self.num_envs)
         resetting = self._autoreset.copy()
         a[resetting] = 0.0  # ignored: these sub-envs are reset after the batched step
         obs, reward, term, trunc = self.core.step(a, self._sensor_rngs)

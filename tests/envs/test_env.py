@@ -66,32 +66,36 @@ def test_same_seed_same_rollout_different_seed_differs():
     assert a1.shape != b.shape or not np.array_equal(a1, b)
 
 
-def test_observation_has_no_truth_leak(monkeypatch):
-    """Poison every truth-only output of the compiled step with NaN: observations must not change.
+def test_observation_has_no_truth_leak():
+    """Poison every truth-only output of the pipeline with NaN: the compiled observation frame must not change.
 
     The observation builder may read only the estimator's outputs (and the demand / previous action); if it
-    read the true creepage, speed, force or friction, the poisoned run would produce NaN or different values.
+    read the true creepage, speed, force or friction, the poisoned frame would hold NaN or differ.
     """
+    from railgym.envs import task as tk
+
     truth_cols = [pl.Q_XI, pl.Q_SLIP, pl.Q_F, pl.Q_F_MEAN, pl.Q_V, pl.Q_S, pl.Q_TE, pl.Q_MU0, pl.Q_F_PEAK,
                   pl.Q_XI_PEAK, pl.Q_WEAR, pl.Q_PAST_PEAK, pl.Q_XI_MAX, pl.Q_SLIP_MAX, pl.Q_TL,
-                  pl.Q_F_PEAK_MEAN]
-    clean, _ = rollout(ReAdhesionEnv(scenario="dry_to_very_low"), 5, 120)
-    real_kernel = pl.control_step_kernel
-
-    def poisoned(*args):
-        real_kernel(*args)
-        args[-1][:, truth_cols] = np.nan
-
-    monkeypatch.setattr(pl, "control_step_kernel", poisoned)
+                  pl.Q_F_PEAK_MEAN, pl.Q_W]
     env = ReAdhesionEnv(scenario="dry_to_very_low", max_creepage=None)
-    obs, _ = env.reset(seed=5)
-    dirty = [obs]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        for _ in range(clean.shape[0] - 1):
-            obs, *_ = env.step(np.array([0.4], dtype=np.float32))
-            dirty.append(obs)
-    np.testing.assert_array_equal(clean, np.array(dirty))
+    env.reset(seed=5)
+    core = env.core
+    checked = 0
+    for k in range(120):
+        env.step(np.array([0.4], dtype=np.float32))
+        if k % 10:
+            continue
+        clean, dirty = np.zeros(core.obs_dim_base), np.zeros(core.obs_dim_base)
+        tk.observation_frame_kernel(0, 0.0, core.pipeline, core.task, core.tstate, clean)
+        poisoned = core.out.copy()
+        poisoned[:, truth_cols] = np.nan
+        tk.observation_frame_kernel(0, 0.0, core.pipeline._replace(out=poisoned), core.task, core.tstate, dirty)
+        assert np.all(np.isfinite(clean))
+        np.testing.assert_array_equal(clean, dirty)
+        checked += 1
+    assert checked == 12
+    # The frame it builds is what the env returned (newest frame first).
+    np.testing.assert_array_equal(core.hist[0, 0].astype(np.float32), core.res.obs[0, :core.obs_dim_base])
 
 
 def test_oracle_observes_truth_and_ekf_tracks_it():
