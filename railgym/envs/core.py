@@ -17,6 +17,7 @@ import numpy as np
 from railgym._validation import check_choice, check_integer_ratio, check_positive, check_range, from_mapping
 from railgym.envs import pipeline as pl
 from railgym.envs import task as tk
+from railgym.envs.actions import ACTION_BOUNDS, ACTION_DESIGNS, torque_floor
 from railgym.envs.reward import TERM_NAMES, RewardWeights, weight_vector
 from railgym.envs.task import OBS_CLIP, V_SCALE  # noqa: F401  (re-exported)
 from railgym.estimation.model import DISCRETISATIONS
@@ -74,6 +75,7 @@ class EnvConfig:
     | reward | RewardWeights() | the reward weights (a RewardWeights or a dict of its fields) |
     | max_creepage | 1.0 | runaway-slip termination threshold on abs(creepage), in (0, 100], or None |
     | ukf_alpha, ukf_beta, ukf_kappa | 1, 0, 1 | the UKF's sigma-point parameters |
+    | action | "torque" | action design: "torque", "demand_fraction", "log_torque", "log_rate" (envs.actions) |
     """
 
     preset: str = "traction"
@@ -91,6 +93,7 @@ class EnvConfig:
     ukf_alpha: float = 1.0
     ukf_beta: float = 0.0
     ukf_kappa: float = 1.0
+    action: str = "torque"
 
     def __post_init__(self) -> None:
         owner = "ReAdhesion-v0"
@@ -102,6 +105,7 @@ class EnvConfig:
             object.__setattr__(self, name, as_bool(owner, name, getattr(self, name)))
         object.__setattr__(self, "history", as_int(owner, "history", self.history, 1, 64))
         check_choice(owner, "preset", self.preset, tuple(PRESETS))
+        check_choice(owner, "action", self.action, ACTION_DESIGNS)
         check_choice(owner, "estimator", self.estimator, tuple(pl.ESTIMATORS))
         check_choice(owner, "discretisation", self.discretisation, tuple(DISCRETISATIONS))
         check_choice(owner, "flux_source", self.flux_source, ("estimator", "true"))
@@ -271,7 +275,10 @@ class EnvCore:
             float(self.t_max), float(self.p_max), float(self.n_i), float(self.r), self.cap_w, self.cap_t,
             float(self.w_scale), float(self.a_scale), float(self.f_n_nominal), float(self.dt), float(self.f_floor),
             weight_vector(config.reward), np.inf if config.max_creepage is None else float(config.max_creepage),
-            float(config.ground_speed_noise), bool(config.ground_speed_sensor), bool(config.privileged))
+            float(config.ground_speed_noise), bool(config.ground_speed_sensor), bool(config.privileged),
+            ACTION_DESIGNS.index(config.action), *ACTION_BOUNDS[config.action], torque_floor(float(self.t_max)))
+        #: (low, high) of the action space.
+        self.action_bounds = ACTION_BOUNDS[config.action]
         dim = self.obs_dim_base * config.history
         self.res = tk.StepOutputs(np.zeros((n, dim), np.float32), np.zeros(n), np.zeros(n, dtype=bool),
                                   np.zeros(n, dtype=bool), np.zeros((n, tk.INFO_SIZE)))
@@ -294,8 +301,9 @@ class EnvCore:
         if old is not None:
             kk = old.demand_t.shape[1]
             t[:, :kk], f[:, :kk], m[:] = old.demand_t, old.demand_f, old.demand_n
+        log_torque = old.log_torque if old is not None else np.zeros(self.n)
         self.tstate = tk.TaskState(self.prev_action, self.prev_w_hat, self.clip_count, self.durations, t, f, m,
-                                   self.hist)
+                                   self.hist, log_torque)
 
     # ------------------------------------------------------------------------------------------------
     def reset_one(self, i: int, scen_rng: np.random.Generator, sensor_rng: np.random.Generator,
@@ -343,6 +351,7 @@ class EnvCore:
         self.scenarios[i] = scen
         self.durations[i] = scen.duration
         self.clip_count[i] = 0
+        self.tstate.log_torque[i] = np.log(self.task.t_min)
         # Fill the outputs and history as if a zero-length step had been taken.
         self.out[i] = 0.0
         self.out[i, pl.Q_W_HAT] = self.xh[i, 4]

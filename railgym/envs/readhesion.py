@@ -45,16 +45,19 @@ class ReAdhesionEnv(gym.Env):
     ``F_a = n_i T_L / (2 r)`` (eq. 18). By default the drive also takes its flux angle from the EKF.
     The true creepage, vehicle speed and friction are never observed; they are in ``info``.
 
-    Within one step, for each drive sample (0.25 ms on ``traction``, 1 ms on ``paper``): drive ->
-    held voltage -> plant RK4 substeps -> current sensors (seeded Gaussian noise) -> estimator, all in
-    one compiled call (railgym.envs.pipeline).
+    Within one step, for each drive sample (0.5 ms on ``traction``, 1 ms on ``paper``): drive ->
+    held voltage -> plant RK4 substeps -> current sensors (seeded Gaussian noise) -> estimator; then the
+    reward, termination, observation and info values: the whole step is one compiled call
+    (railgym.envs.task); Python only draws the random numbers and wraps the arrays.
 
     ## Action Space
 
     ``Box(-1, 1, (1,), float32)``: the torque command as a fraction of the drive's torque limit
     (3.6 kN m on ``traction``, 100 N m on ``paper``). The drive further limits it to
     ``P_max / |omega_m|`` and by its current and voltage limits. Out-of-range actions are clipped and
-    counted (``info["action_clip_count"]``); NaN or infinite actions raise ``ValueError``.
+    counted (``info["action_clip_count"]``); NaN or infinite actions raise ``ValueError``, actions that are
+    not real numbers (strings, bytes, complex, bools) ``TypeError``, an action of more than one value
+    ``ValueError``. Integer arrays are accepted.
 
     ## Observation Space
 
@@ -111,6 +114,14 @@ class ReAdhesionEnv(gym.Env):
       twice the vehicle speed); ``max_creepage=None`` disables it.
     - Truncation: the scenario's duration (35 s for ``paper``). The env enforces it itself (the number of
       steps depends on ``control_period``), so the registration sets no ``max_episode_steps``.
+    - After the end, ``step()`` raises ``gymnasium.error.ResetNeeded`` until ``reset()``; so it does before
+      the first reset and after a ``reset()`` that raised (a failed reset leaves the env unusable, never
+      half-reset).
+
+    ## Constants for controllers
+
+    ``env.unwrapped.nameplate`` (:class:`railgym.envs.core.Nameplate`): torque and power limits, gear ratio,
+    wheel radius, J_eqv, control and sample periods, nominal wheel load and the observation scales.
 
     ## Arguments
 
@@ -119,7 +130,7 @@ class ReAdhesionEnv(gym.Env):
     | preset | "traction" | "traction", "paper" |
     | scenario | "paper" | a name of ``list_scenarios()``, "random", "random:N", a .yaml/.json path, a Scenario |
     | estimator | "ekf" | "ekf", "ukf", "oracle" |
-    | discretisation | "rk4" | "rk4", "euler" (the estimator's) |
+    | discretisation | "rk4" | the estimator's: "euler", "rk4", "rk4x2", "rk4x4" (RK4 substeps per sample) |
     | control_period | 0.01 | a whole multiple of the drive's sample period, in [1e-4, 1] s |
     | flux_source | "estimator" | "estimator" (sensorless drive), "true" |
     | ground_speed_sensor | False | add a noisy ground-speed measurement (for creep controllers) |
@@ -146,13 +157,15 @@ class ReAdhesionEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
     def __init__(self, render_mode: str | None = None, **kwargs):
+        """``ReAdhesionEnv(render_mode=None, **options)``: the options are the fields of
+        :class:`railgym.envs.core.EnvConfig` (``help(EnvConfig)`` lists them with defaults and ranges)."""
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
                              f"got {render_mode!r}")
         self.config = make_config(kwargs)
         self.core = EnvCore(1, self.config)
         self.render_mode = render_mode
-        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.action_space = spaces.Box(*self.core.action_bounds, (1,), np.float32)
         dim = self.core.obs_dim_base * self.config.history
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (dim,), np.float32)
         #: Names of the observation entries (newest frame first with history > 1).

@@ -27,7 +27,7 @@ class RailVecEnv(VecEnv):
         self.core = EnvCore(num_envs, self.config, parallel=parallel)
         dim = self.core.obs_dim_base * self.config.history
         obs_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (dim,), np.float32)
-        act_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        act_space = spaces.Box(*self.core.action_bounds, (1,), np.float32)
         self.render_mode = None
         super().__init__(num_envs, obs_space, act_space)
         self._np_randoms = [seeding.np_random(None)[0] for _ in range(num_envs)]

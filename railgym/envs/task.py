@@ -2,8 +2,8 @@
 
 :func:`env_step_kernel` is what ``EnvCore.step`` calls once per step for all N axles:
 
-1. the action is clipped to [-1, 1] (clips counted) and scaled to the torque command; the driver's demand
-   is read at the step's start;
+1. the action is clipped to its bounds (clips counted) and mapped to the torque command by the action
+   design (``railgym.envs.actions``); the driver's demand is read at the step's start;
 2. the control-step pipeline (``railgym.envs.pipeline``) advances every axle;
 3. the demanded force (the demand on the nameplate envelope, capped by the drive's capability), the
    reward (``railgym.envs.reward.reward_kernel``), termination and truncation;
@@ -21,6 +21,7 @@ import numba as nb
 import numpy as np
 
 from railgym.envs import pipeline as pl
+from railgym.envs.actions import A_DEMAND_FRACTION, action_torque_kernel
 from railgym.envs.reward import TERM_NAMES, reward_kernel
 
 V_SCALE = 30.0  # [m/s] speed normalisation (the presets' upper speed)
@@ -55,7 +56,8 @@ class TaskModel(NamedTuple):
     """The task's constants: nameplate (``t_max`` [N m], ``p_max`` [W], ``n_i``, ``r`` [m]), the drive's
     capability table (``cap_w`` [rad/s], ``cap_t`` [N m]), the observation scales (``w_scale`` [rad/s],
     ``a_scale`` [rad/s^2], ``f_n`` [N]), ``dt`` [s], ``f_floor`` [N], the reward weights (``TERM_NAMES``
-    order), ``max_creepage`` (inf: none), the ground-speed noise [m/s] and the observation layout flags."""
+    order), ``max_creepage`` (inf: none), the ground-speed noise [m/s], the observation layout flags and the
+    action design (``railgym.envs.actions``: its code, bounds and ``T_min`` [N m])."""
 
     t_max: float
     p_max: float
@@ -73,12 +75,16 @@ class TaskModel(NamedTuple):
     ground_noise: float
     ground_sensor: bool
     privileged: bool
+    action_design: int
+    action_lo: float
+    action_hi: float
+    t_min: float
 
 
 class TaskState(NamedTuple):
     """The task's per-axle state: previous action and speed estimate, clip counts, episode durations [s], the
     demand tables (``demand_t`` [s], ``demand_f`` [-], (N, K), ``demand_n`` points used), the observation
-    history (N, history, frame)."""
+    history (N, history, frame), ln of the torque command (the ``log_rate`` action design)."""
 
     prev_action: np.ndarray
     prev_w_hat: np.ndarray
@@ -88,6 +94,7 @@ class TaskState(NamedTuple):
     demand_f: np.ndarray
     demand_n: np.ndarray
     hist: np.ndarray
+    log_torque: np.ndarray
 
 
 class Pipeline(NamedTuple):
@@ -179,14 +186,19 @@ def _before(actions, pipe, task, ts, res, t_cmd):
     for i in range(actions.shape[0]):
         a = actions[i]
         info = res.info[i]
-        clipped = abs(a) > 1.0
+        clipped = a < task.action_lo or a > task.action_hi
         if clipped:
             ts.clip_count[i] += 1
-        a = min(max(a, -1.0), 1.0)
+        a = min(max(a, task.action_lo), task.action_hi)
         actions[i] = a
         info[I_CLIPPED] = 1.0 if clipped else 0.0
-        info[I_DEMAND] = demand_kernel(i, pipe.state.t[i], ts)
-        t_cmd[i] = a * task.t_max
+        demand = demand_kernel(i, pipe.state.t[i], ts)
+        info[I_DEMAND] = demand
+        t_demand = 0.0
+        if task.action_design == A_DEMAND_FRACTION:  # the demand on the envelope at the estimated speed
+            t_demand = demand * min(task.t_max, task.p_max / max(abs(pipe.out[i, pl.Q_W_HAT]), 1e-9))
+        t_cmd[i], ts.log_torque[i] = action_torque_kernel(task.action_design, a, task.t_max, task.t_min, t_demand,
+                                                          ts.log_torque[i])
         info[I_T_CMD] = t_cmd[i]
 
 

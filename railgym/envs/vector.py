@@ -33,7 +33,7 @@ class ReAdhesionVectorEnv(VectorEnv):
         self.num_envs = num_envs
         self.core = EnvCore(num_envs, self.config, parallel=parallel)
         dim = self.core.obs_dim_base * self.config.history
-        self.single_action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.single_action_space = spaces.Box(*self.core.action_bounds, (1,), np.float32)
         self.single_observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (dim,), np.float32)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
