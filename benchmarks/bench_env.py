@@ -5,16 +5,18 @@
 
 Measured after a warm-up (numba compilation excluded), constant action 0.4 on the `dry` scenario with no
 termination, control_period 0.01 s: the single env through ``gym.make`` (with Gymnasium's wrappers) and
-unwrapped, for each estimator; the native vector env and the SB3 VecEnv adapter for N = 2, 8 and 32 in
+unwrapped, for each estimator; the native vector env and the SB3 VecEnv adapter for N = 2, 4, 8 and 32 in
 aggregate (serial and ``parallel=True``). In the same run, for comparison, gym-electric-motor's
 ``Cont-TC-SCIM-v0`` (a squirrel-cage induction motor with continuous current control, 0.1 ms per step,
 constant action 0.1) when it is installed (``pip install gym-electric-motor==3.0.3``: a benchmark-only
-requirement; without it the row is skipped with a message). Prints a markdown table and writes JSON.
+requirement; without it the row is skipped with a message). Prints a markdown table (with the process CPU
+time per env step, which other load on the machine inflates less than the wall time) and writes JSON.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import json
 import os
 import platform
@@ -38,12 +40,12 @@ def time_single(env, steps: int) -> float:
     for _ in range(50):
         env.step(a)
     env.reset(seed=1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def time_vector(venv, n: int, steps: int, sb3: bool) -> float:
@@ -57,10 +59,10 @@ def time_vector(venv, n: int, steps: int, sb3: bool) -> float:
         venv.reset(seed=0)
         for _ in range(20):
             venv.step(a)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         venv.step(a)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def time_gem(steps: int) -> dict | None:
@@ -77,14 +79,15 @@ def time_gem(steps: int) -> dict | None:
     for _ in range(50):
         env.step(a)
     env.reset(seed=1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
-    wall = time.perf_counter() - t0
-    return {"what": f"gym-electric-motor {gem.__version__} Cont-TC-SCIM-v0 (tau = {tau:g} s)", "envs": 1,
-            "steps_per_s": steps / wall, "sim_s_per_wall_s": steps * tau / wall}
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    version = importlib.metadata.version("gym-electric-motor")
+    return {"what": f"gym-electric-motor {version} Cont-TC-SCIM-v0 (tau = {tau:g} s)", "envs": 1,
+            "steps_per_s": steps / wall, "sim_s_per_wall_s": steps * tau / wall, "cpu_us_per_step": 1e6 * cpu / steps}
 
 
 def main(argv=None) -> int:
@@ -97,30 +100,33 @@ def main(argv=None) -> int:
     for est in ("ekf", "ukf", "oracle"):
         for wrapped in (True, False):
             env = gym.make(railgym.ENV_ID, estimator=est, **OPTS) if wrapped else ReAdhesionEnv(estimator=est, **OPTS)
-            wall = time_single(env, args.steps)
+            wall, cpu = time_single(env, args.steps)
             rows.append({"what": f"single env, {est}, {'gym.make' if wrapped else 'unwrapped'}", "envs": 1,
-                         "steps_per_s": args.steps / wall, "sim_s_per_wall_s": args.steps * dt / wall})
+                         "steps_per_s": args.steps / wall, "sim_s_per_wall_s": args.steps * dt / wall,
+                         "cpu_us_per_step": 1e6 * cpu / args.steps})
     gem_row = time_gem(args.steps)
     if gem_row is not None:
         rows.append(gem_row)
-    for n in (2, 8, 32):
+    for n in (2, 4, 8, 32):
         steps = max(args.steps // n, 50)
         for kind, par in (("vector env", False), ("vector env", True), ("SB3 VecEnv", False)):
             sb3 = kind == "SB3 VecEnv"
             venv = (RailVecEnv(n, parallel=par, **OPTS) if sb3
                     else ReAdhesionVectorEnv(num_envs=n, parallel=par, **OPTS))
-            wall = time_vector(venv, n, steps, sb3)
+            wall, cpu = time_vector(venv, n, steps, sb3)
             rows.append({"what": f"{kind}, ekf, N = {n}{', parallel' if par else ''}", "envs": n,
-                         "steps_per_s": n * steps / wall, "sim_s_per_wall_s": n * steps * dt / wall})
-    print("| configuration | env steps/s | simulated s per wall s |")
-    print("|---|---|---|")
+                         "steps_per_s": n * steps / wall, "sim_s_per_wall_s": n * steps * dt / wall,
+                         "cpu_us_per_step": 1e6 * cpu / (n * steps)})
+    print("| configuration | env steps/s | simulated s per wall s | CPU us per env step |")
+    print("|---|---|---|---|")
     for r in rows:
-        print(f"| {r['what']} | {r['steps_per_s']:,.0f} | {r['sim_s_per_wall_s']:.1f} |")
+        print(f"| {r['what']} | {r['steps_per_s']:,.0f} | {r['sim_s_per_wall_s']:.2f} | {r['cpu_us_per_step']:.0f} |")
     ratio = None
     if gem_row is not None:
         ours = next(r for r in rows if r["what"] == "single env, ekf, gym.make")
         ratio = ours["sim_s_per_wall_s"] / gem_row["sim_s_per_wall_s"]
         print(f"\nsingle env (EKF, gym.make) / gym-electric-motor, simulated s per wall s: {ratio:,.0f}x")
+    print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
             "load_average_1min": os.getloadavg()[0], "command": "python benchmarks/bench_env.py",
             "numba_threads": int(__import__("numba").config.NUMBA_NUM_THREADS), "control_period_s": dt,
