@@ -155,6 +155,12 @@ def contact_force_kernel(x, p, cond):
 def plant_rhs_kernel(t, x, u, p, rail, cond, out):
     """dX/dt into ``out`` for the held voltage ``u`` (2,); returns (F_a, slip speed) for the work integrals."""
     rail_condition_kernel(t, x, rail, cond)
+    return plant_rhs_at_kernel(x, u, p, cond, out)
+
+
+@nb.njit(cache=True, inline="always")
+def plant_rhs_at_kernel(x, u, p, cond, out):
+    """``plant_rhs_kernel`` at the rail condition ``cond`` (already looked up)."""
     f, xi, slip = contact_force_kernel(x, p, cond)
     t_load = 2.0 * p[P_R] * f / p[P_NI]  # (18)
     motor_rhs_kernel(x[X_IA], x[X_IB], x[X_PA], x[X_PB], x[X_W], u[0], u[1], t_load, p, out, 0)
@@ -198,21 +204,30 @@ def plant_advance_kernel(t, x, u, dt, p, rail, work, scratch):
     h = dt / n
     k1, k2, k3, k4, xs = scratch[_K1], scratch[_K2], scratch[_K3], scratch[_K4], scratch[_XS]
     ns = x.shape[0]
+    by_position = rail.axis != RAIL_AXIS_TIME
     for step in range(n):
         # The RHS depends on t only through a time-axis rail lookup. Hold that condition over the substep at
         # its midpoint: a stage at t + h exactly on a schedule change (e.g. a sample boundary) would
         # otherwise apply the next segment's condition to the preceding substep (an O(h) error).
+        # On the time axis the four stages share that condition: one lookup per substep.
         tm = t + (step + 0.5) * h
-        f1, s1 = plant_rhs_kernel(tm, x, u, p, rail, cond, k1)
+        rail_condition_kernel(tm, x, rail, cond)
+        f1, s1 = plant_rhs_at_kernel(x, u, p, cond, k1)
         for i in range(ns):
             xs[i] = x[i] + 0.5 * h * k1[i]
-        f2, s2 = plant_rhs_kernel(tm, xs, u, p, rail, cond, k2)
+        if by_position:
+            rail_condition_kernel(tm, xs, rail, cond)
+        f2, s2 = plant_rhs_at_kernel(xs, u, p, cond, k2)
         for i in range(ns):
             xs[i] = x[i] + 0.5 * h * k2[i]
-        f3, s3 = plant_rhs_kernel(tm, xs, u, p, rail, cond, k3)
+        if by_position:
+            rail_condition_kernel(tm, xs, rail, cond)
+        f3, s3 = plant_rhs_at_kernel(xs, u, p, cond, k3)
         for i in range(ns):
             xs[i] = x[i] + h * k3[i]
-        f4, s4 = plant_rhs_kernel(tm, xs, u, p, rail, cond, k4)
+        if by_position:
+            rail_condition_kernel(tm, xs, rail, cond)
+        f4, s4 = plant_rhs_at_kernel(xs, u, p, cond, k4)
         for i in range(ns):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         work[W_IMPULSE] += h / 6.0 * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
