@@ -90,11 +90,52 @@ def time_gem(steps: int) -> dict | None:
             "steps_per_s": steps / wall, "sim_s_per_wall_s": steps * tau / wall, "cpu_us_per_step": 1e6 * cpu / steps}
 
 
+def estimator_bias() -> list[dict]:
+    """The env estimator's load-torque bias per discretisation (``--estimator-bias``): mean estimated minus
+    mean true T_L over the second of a 2 s run (steps 100-199), at a standstill start (0.2 m/s, dry, action
+    0.5), at top speed (40 m/s, dry, 0.3) and in runaway slip (very low rail, 1.0, no termination)."""
+    from railgym.physics.rail import RailSchedule
+    from railgym.scenarios import Scenario
+
+    cases = {"standstill": ("dry", 0.2, 0.5), "top speed": ("dry", 40.0, 0.3), "runaway slip": ("very_low", 10.0, 1.0)}
+    rows = []
+    for disc in ("euler", "rk4", "rk4x2", "rk4x4"):
+        for name, (rail, speed, a) in cases.items():
+            scen = Scenario(name=name, schedule=RailSchedule.constant(rail), initial_speed=speed, duration=2.0)
+            env = ReAdhesionEnv(scenario=scen, discretisation=disc, max_creepage=None)
+            env.reset(seed=0)
+            est, true = [], []
+            c0 = 0.0
+            for k in range(200):
+                if k == 100:
+                    c0 = time.process_time()
+                _, _, _, _, info = env.step(np.array([a], dtype=np.float32))
+                if k >= 100:
+                    est.append(info["load_torque_est_nm"])
+                    true.append(info["load_torque_nm"])
+            t_true, t_est = float(np.mean(true)), float(np.mean(est))
+            rows.append({"discretisation": disc, "case": name, "t_l_true_nm": t_true, "t_l_est_nm": t_est,
+                         "bias_percent": 100.0 * (t_est - t_true) / abs(t_true),
+                         "cpu_us_per_step": 1e6 * (time.process_time() - c0) / 100})
+    print("| discretisation | case | T_L true [N m] | T_L estimated [N m] | bias | CPU us per step |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['discretisation']} | {r['case']} | {r['t_l_true_nm']:.1f} | {r['t_l_est_nm']:.1f} | "
+              f"{r['bias_percent']:+.2f} % | {r['cpu_us_per_step']:.0f} |")
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--out", default="benchmarks/results/env.json")
+    ap.add_argument("--estimator-bias", action="store_true",
+                    help="instead: the estimator's load-torque bias per discretisation (standstill, top speed, "
+                         "runaway slip)")
     args = ap.parse_args(argv)
+    if args.estimator_bias:
+        estimator_bias()
+        return 0
     dt = OPTS["control_period"]
     rows = []
     for est in ("ekf", "ukf", "oracle"):
