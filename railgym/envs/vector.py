@@ -5,8 +5,10 @@
 single env; sub-env ``i`` reset with seed ``s`` follows the same random streams as a single env reset with
 ``s + i``, so the two agree step for step (a test). Autoreset: next step (``AutoresetMode.NEXT_STEP``):
 the step after an episode ends resets that sub-env, ignores its action and returns reward 0.
-``parallel=True`` spreads the batch over numba's threads (identical numbers; worth it on an otherwise idle
-machine, harmful when the cores are already busy, e.g. with torch during training).
+``parallel=True`` spreads the batch's physics over numba's threads (identical numbers). It is opt-in and
+never chosen automatically: on a 2-vCPU VM shared with other jobs it ran 5-15x slower than serial for every
+N measured (2, 4, 8, 32; ``benchmarks/bench_env.py``), since each step's thread barrier waits for a core.
+It can pay only where idle cores are reserved for the env.
 """
 
 from __future__ import annotations
