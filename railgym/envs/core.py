@@ -14,7 +14,15 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from railgym._validation import check_choice, check_integer_ratio, check_positive, check_range, from_mapping
+from railgym._validation import (
+    check_bool,
+    check_choice,
+    check_int,
+    check_integer_ratio,
+    check_positive,
+    check_range,
+    from_mapping,
+)
 from railgym.envs import pipeline as pl
 from railgym.envs import task as tk
 from railgym.envs.actions import ACTION_BOUNDS, ACTION_DESIGNS, torque_floor
@@ -35,24 +43,6 @@ BASE_OBS = ("omega_m_est", "accel_est", "load_torque_est", "adhesion_coeff_est",
 #: Truth appended with ``privileged=True`` (never available to a real drive): true creepage [-], true creepage
 #: at the adhesion peak [-], true vehicle speed / V_SCALE.
 PRIVILEGED_OBS = ("privileged_creepage", "privileged_peak_creepage", "privileged_vehicle_speed")
-
-
-_FLOAT_OPTIONS = ("control_period", "ground_speed_noise", "max_creepage", "ukf_alpha", "ukf_beta", "ukf_kappa")
-_BOOL_OPTIONS = ("ground_speed_sensor", "privileged")
-
-
-def as_bool(owner: str, name: str, value) -> bool:
-    """``value`` as a Python bool (``bool`` or ``numpy.bool_``), else a ValueError naming ``name``."""
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    raise ValueError(f"{owner}: {name} must be True or False, got {value!r}")
-
-
-def as_int(owner: str, name: str, value, lo: int, hi: int) -> int:
-    """``value`` as a Python int in [lo, hi] (``int`` or a numpy integer, not a bool), else a ValueError."""
-    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and lo <= value <= hi:
-        return int(value)
-    raise ValueError(f"{owner}: {name} must be an integer in [{lo}, {hi}], got {value!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -97,13 +87,6 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         owner = "ReAdhesion-v0"
-        for name in _FLOAT_OPTIONS:
-            v = getattr(self, name)
-            if isinstance(v, (np.integer, np.floating)) and not isinstance(v, np.bool_):
-                object.__setattr__(self, name, float(v))
-        for name in _BOOL_OPTIONS:
-            object.__setattr__(self, name, as_bool(owner, name, getattr(self, name)))
-        object.__setattr__(self, "history", as_int(owner, "history", self.history, 1, 64))
         check_choice(owner, "preset", self.preset, tuple(PRESETS))
         check_choice(owner, "action", self.action, ACTION_DESIGNS)
         check_choice(owner, "estimator", self.estimator, tuple(pl.ESTIMATORS))
@@ -111,7 +94,11 @@ class EnvConfig:
         check_choice(owner, "flux_source", self.flux_source, ("estimator", "true"))
         check_positive(owner, "control_period", self.control_period)
         check_range(owner, "control_period", self.control_period, 1e-4, 1.0)
+        gss = check_bool(owner, "ground_speed_sensor", self.ground_speed_sensor)
+        object.__setattr__(self, "ground_speed_sensor", gss)
         check_range(owner, "ground_speed_noise", self.ground_speed_noise, 0.0, 5.0)
+        object.__setattr__(self, "privileged", check_bool(owner, "privileged", self.privileged))
+        object.__setattr__(self, "history", check_int(owner, "history", self.history, 1, 64))
         object.__setattr__(self, "reward", from_mapping(RewardWeights, self.reward, f"{owner}: reward"))
         if self.max_creepage is not None:
             check_range(owner, "max_creepage", self.max_creepage, 0.0, 100.0, lo_open=True)
@@ -261,7 +248,7 @@ class EnvCore:
         self.durations = np.full(n, np.inf)
         self._demand_tables(2)
         # parallel=True spreads a batch over numba's threads (a single axle stays on the calling thread).
-        self.parallel = as_bool("ReAdhesion-v0", "parallel", parallel) and n >= 2 and numba.get_num_threads() > 1
+        self.parallel = check_bool("ReAdhesion-v0", "parallel", parallel) and n >= 2 and numba.get_num_threads() > 1
         self.all = np.arange(n)
         self._last = None
         # The named structures the compiled pipeline reads (views of the arrays above).

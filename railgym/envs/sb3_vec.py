@@ -14,7 +14,8 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from railgym.envs.core import OBS_CLIP, EnvCore, Nameplate, as_actions, as_int
+from railgym._validation import check_int
+from railgym.envs.core import OBS_CLIP, EnvCore, Nameplate, as_actions
 from railgym.envs.readhesion import make_config, spawn_rngs
 
 
@@ -22,7 +23,7 @@ class RailVecEnv(VecEnv):
     """``RailVecEnv(num_envs, **env_options)``: the options of ``railgym/ReAdhesion-v0``."""
 
     def __init__(self, num_envs: int = 1, parallel: bool = False, **kwargs):
-        num_envs = as_int("RailVecEnv", "num_envs", num_envs, 1, 1 << 20)
+        num_envs = check_int("RailVecEnv", "num_envs", num_envs, 1, 1 << 20)
         self.config = make_config(kwargs)
         self.core = EnvCore(num_envs, self.config, parallel=parallel)
         dim = self.core.obs_dim_base * self.config.history

@@ -20,7 +20,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from railgym.envs.core import OBS_CLIP, EnvCore, Nameplate, as_actions, as_int
+from railgym._validation import check_int
+from railgym.envs.core import OBS_CLIP, EnvCore, Nameplate, as_actions
 from railgym.envs.readhesion import ReAdhesionEnv, make_config, spawn_rngs
 
 
@@ -28,7 +29,7 @@ class ReAdhesionVectorEnv(VectorEnv):
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, parallel: bool = False, **kwargs):
-        num_envs = as_int("ReAdhesionVectorEnv", "num_envs", num_envs, 1, 1 << 20)
+        num_envs = check_int("ReAdhesionVectorEnv", "num_envs", num_envs, 1, 1 << 20)
         if render_mode is not None:
             raise ValueError("the vector env does not render; use the single env (render_mode='rgb_array')")
         self.config = make_config(kwargs)
