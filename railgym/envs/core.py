@@ -24,17 +24,19 @@ from railgym._validation import (
     from_mapping,
 )
 from railgym.envs import pipeline as pl
-from railgym.envs.reward import RewardWeights, combine, reward_terms
+from railgym.envs import task as tk
+from railgym.envs.actions import ACTION_BOUNDS, ACTION_DESIGNS, torque_floor
+from railgym.envs.reward import TERM_NAMES, RewardWeights, weight_vector
+from railgym.envs.task import OBS_CLIP, V_SCALE  # noqa: F401  (re-exported)
+from railgym.estimation.model import DISCRETISATIONS
 from railgym.physics.capability import cached_capability_table
-from railgym.physics.contact import CONDITION_SIZE, peak_kernel
-from railgym.physics.drive import new_drive_state
-from railgym.physics.plant import O_XI, OUTPUT_SIZE, P_EPS, P_FN, P_VREG, X_W, plant_outputs_kernel
+from railgym.physics.contact import C_MU0, CONDITION_SIZE, peak_kernel
+from railgym.physics.drive import DRIVE_STATE_SIZE
+from railgym.physics.plant import O_XI, OUTPUT_SIZE, P_EPS, P_FN, P_VREG, X_W, RailTables, plant_outputs_kernel
 from railgym.presets import PRESETS, get_preset
 from railgym.scenarios import Scenario, ScenarioSource
 
 MAX_SEGMENTS = 16
-V_SCALE = 30.0  # [m/s] speed normalisation (the presets' upper speed)
-OBS_CLIP = 10.0
 CAPABILITY_TOP_SPEED = 60.0  # [m/s] the capability table spans 0..60 m/s (held at its last value beyond)
 
 BASE_OBS = ("omega_m_est", "accel_est", "load_torque_est", "adhesion_coeff_est", "demand", "prev_action")
@@ -45,7 +47,26 @@ PRIVILEGED_OBS = ("privileged_creepage", "privileged_peak_creepage", "privileged
 
 @dataclass(frozen=True, kw_only=True)
 class EnvConfig:
-    """Options of ``railgym/ReAdhesion-v0`` (see the env's docstring for their meaning)."""
+    """Options of ``railgym/ReAdhesion-v0``: ``gym.make("railgym/ReAdhesion-v0", **options)`` takes these
+    fields as keyword arguments (numpy scalars are accepted where Python numbers and bools are).
+
+    | option | default | meaning |
+    |---|---|---|
+    | preset | "traction" | the drive, motor, drivetrain, contact and estimator tuning: "traction", "paper" |
+    | scenario | "paper" | a name of ``list_scenarios()``, "random", "random:N", a .yaml/.json path, a Scenario |
+    | estimator | "ekf" | the estimator inside the step: "ekf", "ukf", "oracle" (the truth, ablations only) |
+    | discretisation | "rk4" | the estimator's model step: "euler", "rk4", "rk4x2", "rk4x4" (RK4 substeps) |
+    | control_period | 0.01 | [s] a whole multiple of the drive's sample period, in [1e-4, 1] |
+    | flux_source | "estimator" | where the drive takes its flux angle and speed: "estimator" or "true" |
+    | ground_speed_sensor | False | append a noisy ground-speed measurement to each frame |
+    | ground_speed_noise | 0.05 | [m/s] its standard deviation, in [0, 5] |
+    | privileged | False | append the true creepage, peak creepage and vehicle speed (ceiling controllers) |
+    | history | 1 | stacked observation frames, newest first, 1-64 |
+    | reward | RewardWeights() | the reward weights (a RewardWeights or a dict of its fields) |
+    | max_creepage | 1.0 | runaway-slip termination threshold on abs(creepage), in (0, 100], or None |
+    | ukf_alpha, ukf_beta, ukf_kappa | 1, 0, 1 | the UKF's sigma-point parameters |
+    | action | "torque" | action design: "torque", "demand_fraction", "log_torque", "log_rate" (envs.actions) |
+    """
 
     preset: str = "traction"
     scenario: object = "paper"
@@ -62,12 +83,14 @@ class EnvConfig:
     ukf_alpha: float = 1.0
     ukf_beta: float = 0.0
     ukf_kappa: float = 1.0
+    action: str = "torque"
 
     def __post_init__(self) -> None:
         owner = "ReAdhesion-v0"
         check_choice(owner, "preset", self.preset, tuple(PRESETS))
+        check_choice(owner, "action", self.action, ACTION_DESIGNS)
         check_choice(owner, "estimator", self.estimator, tuple(pl.ESTIMATORS))
-        check_choice(owner, "discretisation", self.discretisation, ("rk4", "euler"))
+        check_choice(owner, "discretisation", self.discretisation, tuple(DISCRETISATIONS))
         check_choice(owner, "flux_source", self.flux_source, ("estimator", "true"))
         check_positive(owner, "control_period", self.control_period)
         check_range(owner, "control_period", self.control_period, 1e-4, 1.0)
@@ -90,6 +113,80 @@ class EnvConfig:
         if self.history == 1:
             return base
         return tuple(f"{n}[t-{k}]" for k in range(self.history) for n in base)
+
+
+@dataclass(frozen=True)
+class Nameplate:
+    """What a controller may know of the drive, the drivetrain and the env's scales (SI units); constant for
+    an env's lifetime. ``env.unwrapped.nameplate`` (single env), ``venv.nameplate`` (vector envs).
+
+    | field | unit | meaning |
+    |---|---|---|
+    | torque_limit | N m | the drive's torque limit T_max (action 1.0) |
+    | power_limit | W | the drive's power limit P_max (torque limit P_max / abs(omega_m) above it) |
+    | gear_ratio | - | n_i, motor speed / wheel speed |
+    | wheel_radius | m | r |
+    | j_eqv | kg m^2 | the drivetrain's inertia at the motor shaft |
+    | dt | s | the control period |
+    | sample_period | s | the drive's sample period |
+    | f_n | N | the nominal wheel load (observation 3 is the adhesion force over it) |
+    | speed_scale | rad/s | observation 0 x speed_scale = omega_m (the motor speed at v_scale) |
+    | accel_scale | rad/s^2 | observation 1 x accel_scale = d omega_m / dt (T_max / J_eqv) |
+    | v_scale | m/s | speed normalisation of the ground-speed and privileged speed entries |
+    | obs_clip | - | every observation entry is clipped to [-obs_clip, obs_clip] |
+    | frame_size | - | entries per observation frame (the observation holds ``history`` frames) |
+    """
+
+    torque_limit: float
+    power_limit: float
+    gear_ratio: float
+    wheel_radius: float
+    j_eqv: float
+    dt: float
+    sample_period: float
+    f_n: float
+    speed_scale: float
+    accel_scale: float
+    v_scale: float
+    obs_clip: float
+    frame_size: int
+
+    @property
+    def force_per_torque(self) -> float:
+        """Adhesion force per wheel per N m of motor torque, ``n_i / (2 r)`` [1/m] (eq. 18)."""
+        return self.gear_ratio / (2.0 * self.wheel_radius)
+
+    def available_torque(self, omega_m):
+        """The nameplate envelope ``min(T_max, P_max / abs(omega_m))`` [N m] at motor speed ``omega_m``."""
+        return np.minimum(self.torque_limit, self.power_limit / np.maximum(np.abs(omega_m), 1e-9))
+
+
+def as_actions(actions, n: int) -> np.ndarray:
+    """The actions of ``n`` axles as a fresh float64 ``(n,)`` array: real numbers (no strings, bytes, complex or
+    bools), finite, of shape ``(n,)`` or ``(n, 1)`` (a single env: any one-element array). Else a
+    TypeError / ValueError naming the action."""
+    arr = np.asarray(actions)
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"ReAdhesion-v0: the action must be real numbers (a float array), got dtype {arr.dtype}")
+    if n == 1:
+        if arr.size != 1:
+            raise ValueError(f"ReAdhesion-v0: the action must hold one value, got shape {arr.shape}")
+    elif arr.shape not in ((n,), (n, 1)):
+        raise ValueError(f"ReAdhesion-v0: the actions must have shape ({n}, 1), got {arr.shape}")
+    a = arr.astype(float).reshape(n)
+    if not np.isfinite(a).all():
+        raise ValueError(f"ReAdhesion-v0: the action must be finite, got {a.tolist()}")
+    return a
+
+
+def _entry_point(dispatcher, args):
+    """The compiled entry point of ``dispatcher`` for the types of ``args``.
+
+    Calling it skips numba's per-call type dispatch, which costs ~10 us for the step's named tuples (more than
+    the rest of the Python side); the arrays inside them keep their types for the core's lifetime (the demand
+    tables are reallocated with the same types).
+    """
+    return dispatcher.compile(tuple(numba.typeof(a) for a in args))
 
 
 class EnvCore:
@@ -124,13 +221,13 @@ class EnvCore:
         self.p0 = np.diag(np.asarray(est.p0_diag, dtype=float))
         self.sensor_std = est.sensor_noise_std
         self.est_kind = pl.ESTIMATORS[config.estimator]
-        self.disc = 1 if config.discretisation == "rk4" else 0
+        self.disc = DISCRETISATIONS[config.discretisation]
         self.ukf_par = np.array([config.ukf_alpha, config.ukf_beta, config.ukf_kappa])
         self.flux_source = pl.FLUX_ESTIMATED if config.flux_source == "estimator" else pl.FLUX_TRUE
         n = self.n
         self.t = np.zeros(n)
         self.x = np.zeros((n, 7))
-        self.dstate = np.zeros((n, len(new_drive_state())))
+        self.dstate = np.zeros((n, DRIVE_STATE_SIZE))
         self.xh = np.zeros((n, 6))
         self.ph = np.zeros((n, 6, 6))
         self.z = np.zeros((n, 2))
@@ -144,17 +241,56 @@ class EnvCore:
         self.out = np.zeros((n, pl.OUT_SIZE))
         self.prev_action = np.zeros(n)
         self.prev_w_hat = np.zeros(n)
-        self.demand_t: list[np.ndarray] = [np.zeros(1)] * n
-        self.demand_f: list[np.ndarray] = [np.ones(1)] * n
         self.scenarios: list[Scenario | None] = [None] * n
         self.clip_count = np.zeros(n, dtype=np.int64)
         self.obs_dim_base = len(config.obs_names) // config.history
         self.hist = np.zeros((n, config.history, self.obs_dim_base))
         self.durations = np.full(n, np.inf)
+        self._demand_tables(2)
         # parallel=True spreads a batch over numba's threads (a single axle stays on the calling thread).
-        self.parallel = bool(parallel) and n >= 2 and numba.get_num_threads() > 1
+        self.parallel = check_bool("ReAdhesion-v0", "parallel", parallel) and n >= 2 and numba.get_num_threads() > 1
         self.all = np.arange(n)
         self._last = None
+        # The named structures the compiled pipeline reads (views of the arrays above).
+        self.state = pl.EnvState(self.t, self.x, self.dstate, self.xh, self.ph, self.z)
+        self.model = pl.EnvModel(self.p, self.d, self.m_est, self.q_est, self.r_est, self.ukf_par, self.est_kind,
+                                 self.disc, self.flux_source)
+        self.rails = pl.EnvRails(self.r_starts, self.r_table, self.r_trans, self.r_axis)
+        self.sensors = pl.EnvSensors(self.noise_std, self.offsets, 0.0)
+        self.pipeline = tk.Pipeline(self.n_samples, self.state, self.model, self.rails, self.sensors, self.out)
+        self.task = tk.TaskModel(
+            float(self.t_max), float(self.p_max), float(self.n_i), float(self.r), self.cap_w, self.cap_t,
+            float(self.w_scale), float(self.a_scale), float(self.f_n_nominal), float(self.dt), float(self.f_floor),
+            weight_vector(config.reward), np.inf if config.max_creepage is None else float(config.max_creepage),
+            float(config.ground_speed_noise), bool(config.ground_speed_sensor), bool(config.privileged),
+            ACTION_DESIGNS.index(config.action), *ACTION_BOUNDS[config.action], torque_floor(float(self.t_max)))
+        #: (low, high) of the action space.
+        self.action_bounds = ACTION_BOUNDS[config.action]
+        dim = self.obs_dim_base * config.history
+        self.res = tk.StepOutputs(np.zeros((n, dim), np.float32), np.zeros(n), np.zeros(n, dtype=bool),
+                                  np.zeros(n, dtype=bool), np.zeros((n, tk.INFO_SIZE)))
+        self._kernel = tk.env_step_parallel_kernel if self.parallel else tk.env_step_kernel
+        self._entry = None
+        self._no_ground = np.zeros(n)
+        self._segment_names: list[list[str]] = [[""]] * n
+        self.nameplate = Nameplate(
+            torque_limit=float(self.t_max), power_limit=float(self.p_max), gear_ratio=float(self.n_i),
+            wheel_radius=float(self.r), j_eqv=float(dt_par.j_eqv), dt=float(self.dt), sample_period=float(self.ts),
+            f_n=float(self.f_n_nominal), speed_scale=float(self.w_scale), accel_scale=float(self.a_scale),
+            v_scale=V_SCALE, obs_clip=OBS_CLIP, frame_size=int(self.obs_dim_base))
+
+    def _demand_tables(self, k: int) -> None:
+        """(Re)allocate the padded demand tables for up to ``k`` points per axle."""
+        old = getattr(self, "tstate", None)
+        t = np.zeros((self.n, k))
+        f = np.zeros((self.n, k))
+        m = np.ones(self.n, dtype=np.int64)
+        if old is not None:
+            kk = old.demand_t.shape[1]
+            t[:, :kk], f[:, :kk], m[:] = old.demand_t, old.demand_f, old.demand_n
+        log_torque = old.log_torque if old is not None else np.zeros(self.n)
+        self.tstate = tk.TaskState(self.prev_action, self.prev_w_hat, self.clip_count, self.durations, t, f, m,
+                                   self.hist, log_torque)
 
     # ------------------------------------------------------------------------------------------------
     def reset_one(self, i: int, scen_rng: np.random.Generator, sensor_rng: np.random.Generator,
@@ -192,10 +328,17 @@ class EnvCore:
         self.ph[i] = self.p0
         self.prev_action[i] = 0.0
         self.prev_w_hat[i] = self.xh[i, 4]
-        self.demand_t[i], self.demand_f[i] = scen.demand_table()
+        d_t, d_f = scen.demand_table()
+        if d_t.size > self.tstate.demand_t.shape[1]:
+            self._demand_tables(d_t.size)
+        self.tstate.demand_t[i, :d_t.size] = d_t
+        self.tstate.demand_f[i, :d_t.size] = d_f
+        self.tstate.demand_n[i] = d_t.size
+        self._segment_names[i] = [seg.name for seg in scen.schedule.segments]
         self.scenarios[i] = scen
         self.durations[i] = scen.duration
         self.clip_count[i] = 0
+        self.tstate.log_torque[i] = np.log(self.task.t_min)
         # Fill the outputs and history as if a zero-length step had been taken.
         self.out[i] = 0.0
         self.out[i, pl.Q_W_HAT] = self.xh[i, 4]
@@ -204,22 +347,21 @@ class EnvCore:
         cond = np.zeros(CONDITION_SIZE)
         outs = np.zeros(OUTPUT_SIZE)
         p = self.p[i]
-        plant_outputs_kernel(0.0, self.x[i], p, self.r_starts[i], self.r_table[i], self.r_trans[i],
-                             self.r_axis[i], cond, outs)
+        rail = RailTables(self.r_starts[i], self.r_table[i], float(self.r_trans[i]), int(self.r_axis[i]))
+        plant_outputs_kernel(0.0, self.x[i], p, rail, cond, outs)
         xi_star, f_star = peak_kernel(veh.speed, p[P_VREG], p[P_FN], p[P_EPS], cond, pl.PEAK_MAX_CREEPAGE)
         self.out[i, pl.Q_XI] = outs[O_XI]
-        self.out[i, pl.Q_MU0] = cond[0]
+        self.out[i, pl.Q_MU0] = cond[C_MU0]
         self.out[i, pl.Q_XI_PEAK] = xi_star
         self.out[i, pl.Q_F_PEAK] = f_star
-        ground = sensor_rng.standard_normal(1) if self.cfg.ground_speed_sensor else None
-        obs = self._base_obs(np.array([i]), ground=ground)
-        self.hist[i] = obs[0]
+        ground = float(sensor_rng.standard_normal(1)[0]) if self.cfg.ground_speed_sensor else 0.0
+        tk.reset_observation_kernel(i, ground, self.pipeline, self.task, self.tstate, self.res.obs)
 
     def demand(self) -> np.ndarray:
         """The driver's demand (fraction of the torque limit) of every axle at its current time."""
-        if self.n == 1:
-            return np.array([np.interp(self.t[0], self.demand_t[0], self.demand_f[0])])
-        return np.array([np.interp(self.t[i], self.demand_t[i], self.demand_f[i]) for i in range(self.n)])
+        ts = self.tstate
+        return np.array([np.interp(self.t[i], ts.demand_t[i, :ts.demand_n[i]], ts.demand_f[i, :ts.demand_n[i]])
+                         for i in range(self.n)])
 
     def available_torque(self, w) -> np.ndarray:
         """The nameplate envelope ``min(T_max, P_max / |omega_m|)`` [N m] (what the demand is a fraction of)."""
@@ -232,145 +374,53 @@ class EnvCore:
         w = np.abs(v) * self.n_i / self.r
         return np.minimum(demand * self.available_torque(w), np.interp(w, self.cap_w, self.cap_t))
 
-    def _base_obs(self, idx: np.ndarray, ground=None) -> np.ndarray:
-        o = self.out[idx]
-        w_hat = o[:, pl.Q_W_HAT]
-        accel = (w_hat - self.prev_w_hat[idx]) / self.dt
-        cols = [
-            w_hat / self.w_scale,
-            accel / self.a_scale,
-            o[:, pl.Q_TL_HAT] / self.t_max,
-            self.n_i * o[:, pl.Q_TL_HAT] / (2.0 * self.r) / self.f_n_nominal,
-            self.demand()[idx],
-            self.prev_action[idx],
-        ]
-        if self.cfg.ground_speed_sensor:
-            cols.append((o[:, pl.Q_V] + ground * self.cfg.ground_speed_noise) / V_SCALE)
-        if self.cfg.privileged:
-            cols += [o[:, pl.Q_XI], o[:, pl.Q_XI_PEAK], o[:, pl.Q_V] / V_SCALE]
-        return np.clip(np.stack(cols, axis=1), -OBS_CLIP, OBS_CLIP)
-
     def observation(self, idx: np.ndarray) -> np.ndarray:
-        h = self.hist[idx]
-        return h.reshape(len(idx), -1).astype(np.float32)
+        """The current observations of axles ``idx`` (a copy)."""
+        return self.res.obs[idx]
 
     # ------------------------------------------------------------------------------------------------
-    def step(self, actions: np.ndarray, rngs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Advance all axles one control step; returns (obs, reward, terminated, truncated).
+    def step(self, actions, rngs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Advance all axles one control step; returns (obs, reward, terminated, truncated), arrays owned by
+        the core (overwritten by the next step: copy what you keep).
 
-        The step's details for ``info`` are kept and built on demand by :meth:`info_batch` (arrays, the
-        vector env) or :meth:`info_one` (Python scalars, the single env).
+        The step's info is one row per axle of ``self.res.info``; :meth:`info_batch` (arrays, the vector env)
+        and :meth:`info_one` (Python scalars, the single env) build the dicts from it.
         """
-        a = np.asarray(actions, dtype=float).reshape(self.n)
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"ReAdhesion-v0: the action must be finite, got {a.tolist()}")
-        clipped = np.abs(a) > 1.0
-        self.clip_count += clipped
-        a = np.clip(a, -1.0, 1.0)
-        demand = self.demand()
-        t_cmd = a * self.t_max
+        a = as_actions(actions, self.n)
         if self.n == 1:
             noise = rngs[0].standard_normal((1, self.n_samples, 2))
+            ground = (np.array([rngs[0].standard_normal()]) if self.cfg.ground_speed_sensor else self._no_ground)
         else:
             noise = np.stack([rng.standard_normal((self.n_samples, 2)) for rng in rngs])
-        kernel = pl.control_step_parallel_kernel if self.parallel else pl.control_step_kernel
-        kernel(self.n_samples, self.ts, self.t, self.x, self.dstate, self.xh, self.ph, self.z, t_cmd, self.p,
-               self.d, self.m_est, self.q_est, self.r_est, self.est_kind, self.disc, self.ukf_par, self.flux_source,
-               self.r_starts, self.r_table, self.r_trans, self.r_axis, noise, self.noise_std, self.offsets, 0.0,
-               self.out)
-        o = self.out
-        f_demand = self.deliverable_torque(demand, o[:, pl.Q_V]) * self.n_i / (2.0 * self.r)
-        if self.cfg.max_creepage is not None:
-            terminated = np.abs(o[:, pl.Q_XI]) > self.cfg.max_creepage
-        else:
-            terminated = np.zeros(self.n, dtype=bool)
-        truncated = (self.t >= self.durations - 1e-9) & ~terminated
-        terms = reward_terms(o[:, pl.Q_F_MEAN], f_demand, o[:, pl.Q_F_PEAK_MEAN], o[:, pl.Q_XI_MAX],
-                             o[:, pl.Q_XI_PEAK], a, self.prev_action, terminated, self.f_floor)
-        reward = combine(terms, self.cfg.reward)
-        if self.cfg.ground_speed_sensor:
-            ground = np.array([rng.standard_normal() for rng in rngs])
-        else:
-            ground = None
-        self.prev_action = a
-        base = self._base_obs(self.all, ground)
-        self.prev_w_hat = o[:, pl.Q_W_HAT].copy()
-        if self.cfg.history > 1:
-            self.hist[:, 1:] = self.hist[:, :-1]
-        self.hist[:, 0] = base
-        self._last = (t_cmd, demand, f_demand, terms, clipped)
-        return self.observation(self.all), reward, terminated, truncated
-
-    def _condition_name(self, i: int) -> str:
-        s = self.scenarios[i]
-        key = self.t[i] if s.schedule.axis == "time" else self.out[i, pl.Q_S]
-        return s.schedule.segment_name(key)
+            ground = (np.array([rng.standard_normal() for rng in rngs]) if self.cfg.ground_speed_sensor
+                      else self._no_ground)
+        args = (a, noise, ground, self.pipeline, self.task, self.tstate, self.res)
+        if self._entry is None:
+            self._entry = _entry_point(self._kernel, args)
+        self._entry(*args)
+        r = self.res
+        return r.obs, r.reward, r.terminated, r.truncated
 
     def info_one(self, i: int) -> dict:
         """The last step's info for axle ``i`` as Python scalars (keys carry units)."""
-        o = self.out[i]
-        t_cmd, demand, f_demand, terms, clipped = self._last
-        k = self.n_i / (2.0 * self.r)
-        info = {name: float(o[col]) for name, col in _INFO_COLUMNS}
-        info["time_s"] = float(self.t[i])
-        info["adhesion_force_est_n"] = k * float(o[pl.Q_TL_HAT])
-        info["adhesion_force_est_std_n"] = k * float(np.sqrt(max(o[pl.Q_TL_VAR], 0.0)))
-        info["demand_fraction"] = float(demand[i])
-        info["demand_force_n"] = float(f_demand[i])
-        info["target_force_n"] = float(terms["f_target"][i])
-        info["torque_cmd_nm"] = float(t_cmd[i])
-        info["condition"] = self._condition_name(i)
-        info["action_clipped"] = bool(clipped[i])
+        row = self.res.info[i].tolist()
+        info = dict(zip(tk.INFO_FIELDS, row, strict=False))
+        info["condition"] = self._segment_names[i][int(row[tk.I_SEGMENT])]
+        info["action_clipped"] = row[tk.I_CLIPPED] > 0.0
         info["action_clip_count"] = int(self.clip_count[i])
-        info["reward_terms"] = {n: float(terms[n][i]) for n in REWARD_TERM_NAMES}
+        info["reward_terms"] = dict(zip(TERM_NAMES, row[tk.I_TERMS:tk.I_CLIPPED], strict=True))
         return info
 
     def info_batch(self) -> dict:
-        """The last step's info for all axles as arrays."""
-        o = self.out
-        t_cmd, demand, f_demand, terms, clipped = self._last
-        k = self.n_i / (2.0 * self.r)
-        info = {name: o[:, col].copy() for name, col in _INFO_COLUMNS}
-        info["time_s"] = self.t.copy()
-        info["adhesion_force_est_n"] = k * o[:, pl.Q_TL_HAT]
-        info["adhesion_force_est_std_n"] = k * np.sqrt(np.maximum(o[:, pl.Q_TL_VAR], 0.0))
-        info["demand_fraction"] = demand
-        info["demand_force_n"] = f_demand
-        info["target_force_n"] = terms["f_target"]
-        info["torque_cmd_nm"] = t_cmd
-        info["condition"] = np.array([self._condition_name(i) for i in range(self.n)])
-        info["action_clipped"] = clipped
+        """The last step's info for all axles as arrays (views of one copy of the info rows)."""
+        rows = self.res.info.copy()
+        info = {name: rows[:, j] for j, name in enumerate(tk.INFO_FIELDS)}
+        seg = rows[:, tk.I_SEGMENT].astype(np.int64)
+        info["condition"] = np.array([self._segment_names[i][seg[i]] for i in range(self.n)])
+        info["action_clipped"] = rows[:, tk.I_CLIPPED] > 0.0
         info["action_clip_count"] = self.clip_count.copy()
-        info["reward_terms"] = {n: terms[n] for n in REWARD_TERM_NAMES}
+        info["reward_terms"] = {n: rows[:, tk.I_TERMS + k] for k, n in enumerate(TERM_NAMES)}
         return info
 
 
-REWARD_TERM_NAMES = ("traction", "creep", "past_peak", "torque_rate", "termination")
-
-# info keys read straight from the pipeline's outputs (units in the names).
-_INFO_COLUMNS = (
-    ("creepage", pl.Q_XI),
-    ("max_creepage_step", pl.Q_XI_MAX),
-    ("slip_speed_mps", pl.Q_SLIP),
-    ("max_slip_speed_step_mps", pl.Q_SLIP_MAX),
-    ("adhesion_force_n", pl.Q_F),
-    ("adhesion_force_mean_n", pl.Q_F_MEAN),
-    ("peak_force_n", pl.Q_F_PEAK),
-    ("peak_force_mean_n", pl.Q_F_PEAK_MEAN),
-    ("peak_creepage", pl.Q_XI_PEAK),
-    ("vehicle_speed_mps", pl.Q_V),
-    ("position_m", pl.Q_S),
-    ("mu_0", pl.Q_MU0),
-    ("motor_speed_radps", pl.Q_W),
-    ("motor_speed_est_radps", pl.Q_W_HAT),
-    ("motor_torque_nm", pl.Q_TE),
-    ("load_torque_nm", pl.Q_TL),
-    ("load_torque_est_nm", pl.Q_TL_HAT),
-    ("torque_ref_nm", pl.Q_TREF),
-    ("voltage_modulation", pl.Q_UMOD),
-    ("wear_increment_j", pl.Q_WEAR),
-    ("time_past_peak_s", pl.Q_PAST_PEAK),
-    ("estimator_nis", pl.Q_NIS),
-    ("estimator_trace_p", pl.Q_TRACE_P),
-    ("estimator_recoveries", pl.Q_RECOVER),
-)
+REWARD_TERM_NAMES = TERM_NAMES
