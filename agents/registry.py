@@ -7,12 +7,24 @@
 | sensorless_pi | re-adhesion PI on the estimator's outputs only | - |
 | pattern | torque cut and re-application on slip detection | - |
 | rl | the shipped policy (agents/policies/readhesion.*) | those in its .json |
+| adaptive_creep | creep PI whose target seeks the adhesion peak (ground-speed sensor) | ``ground_speed_sensor=True`` |
+| oracle_ceiling | privileged: creep PI on the true creepage, target a fraction of the true peak | ``privileged=True`` |
+
+The benchmark (:mod:`railgym.experiments.benchmark`) takes *controller factories*:
+:func:`factory` (a registry name), :func:`policy_factory` (a saved SB3 model) and :func:`module_factory`
+(any class with the predictor protocol, by ``package.module:Class`` or ``path/to/file.py:Class``).
+A factory is a small picklable object with ``label``, ``env_kwargs``, ``information`` (``sensorless``,
+``ground_speed`` or ``privileged``: what the controller observes) and ``__call__(env) -> controller``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import importlib.util
 import json
+import sys
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,7 +50,13 @@ CONTROLLERS: dict[str, ControllerSpec] = {
     "pattern": ControllerSpec("pattern", "agents.pattern", "PatternReadhesion", {},
                               "torque cut and re-application on slip detection"),
     "rl": ControllerSpec("rl", "agents.rl", "SB3Policy", {}, "the shipped RL policy (agents/policies/)"),
+    "adaptive_creep": ControllerSpec("adaptive_creep", "agents.adaptive_creep", "AdaptiveCreep",
+                                     {"ground_speed_sensor": True},
+                                     "creep PI whose target seeks the adhesion peak (ground-speed sensor)"),
+    "oracle_ceiling": ControllerSpec("oracle_ceiling", "agents.oracle_ceiling", "OracleCeiling", {"privileged": True},
+                                     "privileged ceiling: creep PI on the true creepage and peak"),
 }
+INFORMATION = ("sensorless", "ground_speed", "privileged")
 
 SHIPPED_POLICY = POLICY_DIR / "readhesion"  # readhesion.zip, readhesion_vecnormalize.pkl, readhesion.json
 
@@ -101,3 +119,179 @@ def make_controller(name: str, env, policy: Path | None = None):
         return pol
     cls = getattr(importlib.import_module(spec.module), spec.cls)
     return cls.from_env(env) if hasattr(cls, "from_env") else cls()
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Controller factories for the benchmark
+
+
+def information_of(env_kwargs: dict) -> str:
+    """What a controller made for an env with ``env_kwargs`` observes: ``privileged`` (the truth),
+    ``ground_speed`` (a ground-speed sensor) or ``sensorless`` (the estimator's outputs only)."""
+    if env_kwargs.get("privileged") or env_kwargs.get("estimator") == "oracle":
+        return "privileged"
+    if env_kwargs.get("ground_speed_sensor"):
+        return "ground_speed"
+    return "sensorless"
+
+
+@dataclass(frozen=True)
+class PolicyBundle:
+    """A saved SB3 policy carried in memory (so that it reaches remote workers): the model zip's bytes,
+    the VecNormalize statistics' bytes (or None), the algorithm and the residual composition (or None)."""
+
+    algo: str
+    model: bytes
+    vecnormalize: bytes | None = None
+    residual: dict | None = None
+    source: str = ""
+
+    def files(self) -> tuple[Path, Path | None]:
+        """The bundle written to a per-content temporary folder (once per process): (model, vecnormalize)."""
+        digest = hashlib.sha256(self.model + (self.vecnormalize or b"")).hexdigest()[:16]
+        folder = Path(tempfile.gettempdir()) / f"railgym-policy-{digest}"
+        folder.mkdir(exist_ok=True)
+        model = folder / "model.zip"
+        if not model.is_file() or model.stat().st_size != len(self.model):
+            model.write_bytes(self.model)
+        vn = None
+        if self.vecnormalize is not None:
+            vn = folder / "vecnormalize.pkl"
+            if not vn.is_file() or vn.stat().st_size != len(self.vecnormalize):
+                vn.write_bytes(self.vecnormalize)
+        return model, vn
+
+
+@dataclass(frozen=True)
+class ControllerFactory:
+    """Builds one benchmark controller for an env: a registry entry, a saved policy or a user class."""
+
+    label: str
+    env_kwargs: dict = field(default_factory=dict)
+    information: str = "sensorless"
+    name: str | None = None  # registry name
+    policy: PolicyBundle | None = None
+    target: str | None = None  # "package.module:Class" or "path/file.py:Class"
+
+    def __call__(self, env):
+        if self.policy is not None:
+            from agents.rl import SB3Policy
+
+            model, vn = self.policy.files()
+            pol = SB3Policy.load(model, vn, algo=self.policy.algo, name=self.label)
+            if self.policy.residual:
+                from agents.residual import ResidualPolicy, ResidualSpec
+
+                spec = ResidualSpec.from_dict(self.policy.residual)
+                return ResidualPolicy(make_controller(spec.base, env), pol, spec, name=self.label)
+            return pol
+        if self.target is not None:
+            cls = load_class(self.target)
+            return cls.from_env(env) if hasattr(cls, "from_env") else cls()
+        return make_controller(self.name, env)
+
+
+def factory(name: str, label: str | None = None) -> ControllerFactory:
+    """The factory of registry controller ``name`` (``rl``: the shipped policy)."""
+    _spec(name)
+    if name == "rl":
+        return policy_factory(SHIPPED_POLICY, label=label or "rl")
+    kw = env_kwargs_for(name)
+    return ControllerFactory(label or name, kw, information_of(kw), name=name)
+
+
+def resolve_policy(path) -> tuple[Path, Path | None, Path | None]:
+    """(model zip, VecNormalize statistics or None, description json or None) of ``path``: a model zip, a
+    prefix (``PREFIX.zip``, ``PREFIX_vecnormalize.pkl``, ``PREFIX.json``) or a train.py run folder."""
+    path = Path(path)
+    if path.is_dir():
+        model, vn, meta = path / "final_model.zip", path / "vecnormalize.pkl", path / "policy.json"
+    else:
+        prefix = path.with_suffix("") if path.suffix == ".zip" else path
+        model, vn, meta = policy_files(prefix)
+        if not vn.is_file() and (prefix.parent / "vecnormalize.pkl").is_file():
+            vn = prefix.parent / "vecnormalize.pkl"
+    if not model.is_file():
+        raise ValueError(f"policy {str(path)!r}: no model file {str(model)!r} (give a model .zip, a prefix of "
+                         "PREFIX.zip [PREFIX_vecnormalize.pkl, PREFIX.json] or a train.py run folder)")
+    return model, (vn if vn.is_file() else None), (meta if meta.is_file() else None)
+
+
+def policy_factory(path, algo: str | None = None, label: str = "rl") -> ControllerFactory:
+    """The factory of a saved SB3 policy (see :func:`resolve_policy` for ``path``). Its json (optional)
+    gives the algorithm, the env options it was trained with and its residual composition; without one,
+    ``algo`` is required and the policy runs on the default benchmark env."""
+    from agents.rl import ALGO_NAMES
+
+    model, vn, meta_path = resolve_policy(path)
+    meta = {}
+    if meta_path is not None:
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"policy description {str(meta_path)!r} is not valid JSON: {exc}") from None
+        if not isinstance(meta, dict):
+            raise ValueError(f"policy description {str(meta_path)!r} must be a JSON object")
+    if algo is not None and meta.get("algo") not in (None, algo):
+        raise ValueError(f"policy {str(path)!r}: algo {algo!r} contradicts {str(meta_path)!r}'s {meta['algo']!r}")
+    algo = algo or meta.get("algo")
+    if algo is None:
+        raise ValueError(f"policy {str(path)!r} has no description json: give its algorithm (one of {ALGO_NAMES})")
+    if algo not in ALGO_NAMES:
+        raise ValueError(f"policy {str(path)!r}: algo must be one of {ALGO_NAMES}, got {algo!r}")
+    kw = {k: v for k, v in dict(meta.get("env_kwargs", {})).items() if k not in ("scenario", "preset")}
+    bundle = PolicyBundle(algo, model.read_bytes(), vn.read_bytes() if vn is not None else None,
+                          meta.get("residual"), str(model))
+    return ControllerFactory(label, kw, information_of(kw), policy=bundle)
+
+
+def load_class(target: str):
+    """The class named by ``package.module:Class`` or ``path/to/file.py:Class`` (the current directory is
+    searched for modules that are not installed)."""
+    if not isinstance(target, str) or target.count(":") != 1 or not all(target.split(":")):
+        raise ValueError(f"controller module must be 'package.module:Class' or 'file.py:Class', got {target!r}")
+    mod_name, cls_name = target.split(":")
+    if mod_name.endswith(".py"):
+        path = Path(mod_name)
+        if not path.is_file():
+            raise ValueError(f"controller module file {mod_name!r} does not exist")
+        key = "railgym_user_" + hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:12]
+        if key not in sys.modules:
+            spec = importlib.util.spec_from_file_location(key, path)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[key] = module
+            spec.loader.exec_module(module)
+        module = sys.modules[key]
+    else:
+        try:
+            module = importlib.import_module(mod_name)
+        except ModuleNotFoundError:
+            cwd = str(Path.cwd())
+            if cwd in sys.path:
+                raise ValueError(f"controller module {mod_name!r} cannot be imported") from None
+            sys.path.insert(0, cwd)
+            try:
+                module = importlib.import_module(mod_name)
+            except ModuleNotFoundError:
+                raise ValueError(f"controller module {mod_name!r} cannot be imported") from None
+    cls = getattr(module, cls_name, None)
+    if cls is None:
+        raise ValueError(f"controller module {mod_name!r} has no {cls_name!r}")
+    if not callable(getattr(cls, "predict", None)):
+        raise ValueError(f"{target}: {cls_name} has no predict(obs, state, episode_start, deterministic) method")
+    return cls
+
+
+def module_factory(target: str, label: str | None = None) -> ControllerFactory:
+    """The factory of a user controller class: ``from_env(env)`` (or a no-argument constructor) builds it;
+    its optional class attributes ``env_kwargs`` (the env options it needs), ``name`` (the default label)
+    and ``information`` say how it is benchmarked."""
+    cls = load_class(target)
+    kw = dict(getattr(cls, "env_kwargs", {}) or {})
+    info = getattr(cls, "information", None) or information_of(kw)
+    if info not in INFORMATION:
+        raise ValueError(f"{target}: information must be one of {INFORMATION}, got {info!r}")
+    name = label or getattr(cls, "name", None)
+    if not isinstance(name, str) or not name:
+        name = target.split(":")[1]
+    return ControllerFactory(name, kw, info, target=target)

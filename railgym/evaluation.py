@@ -14,6 +14,7 @@ Metrics of one episode (:func:`episode_metrics`), from the per-step ``info`` tru
 | max_slip_speed_mps | m/s | maximum slip speed omega_w r - V |
 | recovery_time_s | s | mean time from an adhesion drop to recovery (below) |
 | n_adhesion_drops | - | number of such drops |
+| n_unrecovered_drops | - | drops not recovered from by the end (each counts the rest of the episode) |
 | traction_lost_ns | N s | 2 wheels x sum(max(F_target - F_mean, 0) dt): tractive effort lost |
 | wear_energy_j | J | sum of F_a x slip speed x dt over both wheels (a wear proxy) |
 | torque_rms_nm | N m | RMS of the drive's torque reference |
@@ -83,22 +84,37 @@ def run_episode(controller, env: gym.Env, seed: int, scenario=None, max_steps: i
     return Episode(record, arrays)
 
 
-def _adhesion_drops(t: np.ndarray, f_peak: np.ndarray) -> list[int]:
-    """Indices where the peak force has fallen by >= DROP_FRACTION within DROP_WINDOW_S (one per drop)."""
-    drops = []
+def adhesion_events(t: np.ndarray, f_peak: np.ndarray, drop: float | None = None, rise: float | None = None,
+                    window_s: float = DROP_WINDOW_S) -> list[int]:
+    """Indices where the peak force has fallen by at least ``drop`` (a fraction), or risen by at least
+    ``rise``, against its extreme over the previous ``window_s`` (one index per event: after an event the
+    search resumes one window later). Exactly one of ``drop`` and ``rise`` is given."""
+    if (drop is None) == (rise is None):
+        raise ValueError("adhesion_events: give exactly one of drop and rise")
+    events = []
     if t.size < 2:
-        return drops
+        return events
     dt = t[1] - t[0]
-    lag = max(1, int(round(DROP_WINDOW_S / dt)))
+    lag = max(1, int(round(window_s / dt)))
     k = lag
     while k < t.size:
-        ref = f_peak[k - lag:k].max()
-        if ref > 0 and f_peak[k] <= (1.0 - DROP_FRACTION) * ref:
-            drops.append(k)
-            k += lag  # the same drop is not counted twice
+        if drop is not None:
+            ref = f_peak[k - lag:k].max()
+            hit = ref > 0 and f_peak[k] <= (1.0 - drop) * ref
+        else:
+            ref = f_peak[k - lag:k].min()
+            hit = ref > 0 and f_peak[k] >= (1.0 + rise) * ref
+        if hit:
+            events.append(k)
+            k += lag  # the same event is not counted twice
         else:
             k += 1
-    return drops
+    return events
+
+
+def _adhesion_drops(t: np.ndarray, f_peak: np.ndarray) -> list[int]:
+    """Indices where the peak force has fallen by >= DROP_FRACTION within DROP_WINDOW_S (one per drop)."""
+    return adhesion_events(t, f_peak, drop=DROP_FRACTION, window_s=DROP_WINDOW_S)
 
 
 def episode_metrics(tr: dict[str, np.ndarray], dt: float, terminated: bool = False) -> dict:
@@ -115,6 +131,7 @@ def episode_metrics(tr: dict[str, np.ndarray], dt: float, terminated: bool = Fal
     hold = max(1, int(round(RECOVERED_HOLD_S / dt)))
     ok = (np.abs(tr["creepage"]) <= tr["peak_creepage"]) & (f_mean >= RECOVERED_FORCE_FRACTION * f_target)
     recoveries = []
+    unrecovered = 0
     for k in _adhesion_drops(t, tr["peak_force_n"]):
         rec = None
         run = 0
@@ -123,6 +140,7 @@ def episode_metrics(tr: dict[str, np.ndarray], dt: float, terminated: bool = Fal
             if run >= hold:
                 rec = (j - hold + 1 - k) * dt
                 break
+        unrecovered += rec is None
         recoveries.append((n - k) * dt if rec is None else rec)
     torque = tr["torque_ref_nm"]
     rate = np.diff(torque) / dt if n > 1 else np.zeros(1)
@@ -134,6 +152,7 @@ def episode_metrics(tr: dict[str, np.ndarray], dt: float, terminated: bool = Fal
         "max_slip_speed_mps": float(np.max(np.abs(tr["slip_speed_mps"]))) if n else 0.0,
         "recovery_time_s": float(np.mean(recoveries)) if recoveries else 0.0,
         "n_adhesion_drops": len(recoveries),
+        "n_unrecovered_drops": int(unrecovered),
         "traction_lost_ns": float(2.0 * np.sum(np.maximum(f_target - f_mean, 0.0)) * dt),
         "wear_energy_j": float(np.sum(tr["wear_increment_j"])),
         "torque_rms_nm": float(np.sqrt(np.mean(torque**2))) if n else 0.0,
