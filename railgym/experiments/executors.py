@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import os
 import tempfile
+import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 BACKENDS = ("serial", "process", "ray")
 
@@ -121,11 +123,35 @@ def _process(jobs, factories, base_env, n_jobs, **_) -> Iterator[tuple[int, dict
             yield fut.result()
 
 
-def _ray_chunk(factories, base_env, chunk):
-    if _WORKER["factories"] is not factories:
+def _ray_chunk(run_id, factories, base_env, chunk):
+    if _WORKER.get("run") != run_id:  # a worker's first chunk of this run: set up once, keep its envs
         warm_up(base_env)
         _init_worker(factories, base_env)
+        _WORKER["run"] = run_id
     return [run_job(job) for job in chunk]
+
+
+def ray_runtime_env(factories: dict, local: bool) -> dict:
+    """The runtime environment of the Ray workers. Local: this process's ``PYTHONPATH`` (with the folders
+    that hold the factories' packages) and numba cache folder, so that the workers import the same code
+    and load the kernels this process compiled. On a cluster: the packages themselves (railgym, the
+    factories' top-level packages and any controller file) shipped as ``py_modules``."""
+    import importlib
+    import sys
+
+    tops = {"railgym"} | {type(f).__module__.split(".")[0] for f in factories.values()}
+    modules = [importlib.import_module(t) for t in sorted(tops)]
+    env_vars = {}
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        env_vars["NUMBA_CACHE_DIR"] = os.environ["NUMBA_CACHE_DIR"]
+    if local:
+        roots = [str(Path(m.__file__).resolve().parents[1]) for m in modules if getattr(m, "__file__", None)]
+        extra = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+        env_vars["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(roots + extra + [p for p in sys.path if p]))
+        return {"env_vars": env_vars}
+    files = [getattr(f, "target", None) for f in factories.values()]
+    files = [t.split(":")[0] for t in files if isinstance(t, str) and t.split(":")[0].endswith(".py")]
+    return {"env_vars": env_vars, "py_modules": modules + [str(Path(p).resolve()) for p in files]}
 
 
 def _ray(jobs, factories, base_env, n_jobs, ray_address=None, runtime_env=None, chunk_size=4,
@@ -136,8 +162,9 @@ def _ray(jobs, factories, base_env, n_jobs, ray_address=None, runtime_env=None, 
         raise ValueError('backend "ray" needs Ray: pip install "railgym[distributed]"') from exc
     started = False
     if not ray.is_initialized():
-        kw = {"address": ray_address, "runtime_env": runtime_env or None, "log_to_driver": False,
-              "include_dashboard": False}
+        warm_up(base_env)  # a local instance's workers then load the compiled kernels from the cache
+        kw = {"address": ray_address, "log_to_driver": False, "include_dashboard": False,
+              "runtime_env": runtime_env or ray_runtime_env(factories, local=ray_address is None)}
         if ray_address is None:
             kw["num_cpus"] = n_jobs
         ray.init(**kw)
@@ -146,7 +173,8 @@ def _ray(jobs, factories, base_env, n_jobs, ray_address=None, runtime_env=None, 
         remote = ray.remote(num_cpus=1)(_ray_chunk)
         fact_ref = ray.put(factories)
         chunks = [list(jobs[i:i + chunk_size]) for i in range(0, len(jobs), chunk_size)]
-        pending = [remote.remote(fact_ref, base_env, c) for c in chunks]
+        run_id = f"{os.getpid()}-{time.time_ns()}"
+        pending = [remote.remote(run_id, fact_ref, base_env, c) for c in chunks]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             yield from ray.get(done[0])

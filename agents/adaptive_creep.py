@@ -1,0 +1,130 @@
+"""Adaptive creep controller with a ground-speed sensor: a creep PI whose creep target seeks the adhesion
+peak by extremum seeking on the measured creepage and the estimated adhesion force.
+
+Needs ``ground_speed_sensor=True``. This is what a drive with a radar would use: the creepage is measured
+(up to the sensor's noise), but where the adhesion peak lies is not known and moves with the rail and the
+speed (on the paper's curves from 0.014 on very-low rail at 25 m/s to 0.23 on dry rail at 5 m/s).
+
+Law (per env, every control period ``dt``)
+-----------------------------------------
+1. **Creepage** as in :mod:`agents.creep_pi`: an alpha-beta tracker on the measured ground speed and the
+   EKF's motor speed, ``xi^ = (omega_m^ r / n_i - V^) / max(V^, 1 m/s)``.
+2. **Dithered target.** The creep target is ``xi* = xi_c exp(a sin(Omega t))``: a log-domain dither of
+   amplitude ``a`` at ``f_dither`` (a whole number of control steps per period) around the centre ``xi_c``.
+3. **Elasticity from the dither.** Each step a DFT over the last dither period of the *differences* of
+   ``ln xi^`` and of ``ln mu^`` (the EKF's adhesion coefficient, its 57 ms lag undone by ``1 + j Omega tau_F``)
+   gives their phasors ``X`` and ``M``; ``E = Re(M X*) / |X|^2`` is the curve's elasticity
+   ``d ln mu / d ln xi``: 1 in the linear region, 0 at the peak, negative past it. On the Polach curves it
+   is nearly the same function of ``xi / xi_peak`` on every rail and speed (about 0.15 at 0.4 of the peak
+   creepage, 0.1 at 0.6, 0.05 at 0.8), which makes it a condition-independent set-point.
+4. **Peak seeking.** ``d ln xi_c / dt = K_E (E - E*) / E*`` limited to ``[-rate_down, rate_up]``, once the
+   window holds a whole clean period with a measurable response (``|X|`` at least ``x_min`` of the dither).
+   While the measured creepage runs away beyond ``runaway`` x the target (an adhesion drop), the centre
+   falls at ``rate_down`` at once, without waiting for the window.
+5. **Creep PI** on ``xi*`` (log domain, anti-windup by clamping to the demand), as in :mod:`agents.creep_pi`.
+
+Tuned only on validation scenarios (random:N with N >= 100000) and the named ones; the README's Results
+section lists the measured figures.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents._common import ADHESION, DEMAND, GROUND_SPEED, OMEGA, Scales, as_batch, batch_state
+
+
+class AdaptiveCreep:
+    """Creep PI with an extremum-seeking creep target (see the module docstring)."""
+
+    name = "adaptive_creep"
+    env_kwargs = {"ground_speed_sensor": True}
+    information = "ground_speed"
+
+    def __init__(self, scales: Scales, *, e_target: float = 0.1, k_e: float = 0.5, rate_up: float = 2.0,
+                 rate_down: float = 3.0, dither: float = 0.15, f_dither: float = 2.0, tau_f: float = 0.057,
+                 x_min: float = 0.2, runaway: float = 2.0, xi_start: float = 0.012, xi_min: float = 0.004,
+                 xi_max: float = 0.4, kp: float = 0.6, ki: float = 6.0, err_clip: float = 5.0,
+                 alpha: float = 0.08, beta: float = 0.002, v_min: float = 1.0, u_min: float = 0.01,
+                 u_start: float = 0.02):
+        if scales.obs_dim <= GROUND_SPEED:
+            raise ValueError("AdaptiveCreep needs the ground-speed sensor: make the env with ground_speed_sensor=True")
+        self.s = scales
+        self.n_win = int(round(1.0 / (f_dither * scales.dt)))
+        if self.n_win < 4:
+            raise ValueError(f"AdaptiveCreep: f_dither must leave >= 4 control steps per period, got {f_dither!r}")
+        self.omega = 2.0 * np.pi / (self.n_win * scales.dt)
+        k = np.arange(self.n_win)
+        self.basis = np.exp(-1j * self.omega * scales.dt * k)  # per window slot
+        self.lag = 1.0 + 1j * self.omega * float(tau_f)
+        self.e_target, self.k_e = float(e_target), float(k_e)
+        self.rate_up, self.rate_down = float(rate_up) * scales.dt, float(rate_down) * scales.dt
+        self.dither, self.x_min, self.runaway = float(dither), float(x_min), float(runaway)
+        self.ln_start, self.ln_min, self.ln_max = np.log(xi_start), np.log(xi_min), np.log(xi_max)
+        self.kp, self.ki, self.err_clip = float(kp), float(ki), float(err_clip)
+        self.alpha, self.beta, self.v_min = float(alpha), float(beta), float(v_min)
+        self.u_min, self.u_start = float(u_min), float(u_start)
+
+    @classmethod
+    def from_env(cls, env, **kw) -> AdaptiveCreep:
+        return cls(Scales.from_env(env), **kw)
+
+    def _init(self, n: int) -> dict[str, np.ndarray]:
+        z = np.zeros(n)
+        return {"v": z.copy(), "vdot": z.copy(), "ln_u": np.full(n, np.log(self.u_start)),
+                "ln_xc": np.full(n, self.ln_start), "k": np.zeros(n, dtype=np.int64), "clean": np.zeros(n, dtype=np.int64),
+                "dx": np.zeros((n, self.n_win)), "dm": np.zeros((n, self.n_win)), "lx": z.copy(), "lm": z.copy(),
+                "elasticity": np.full(n, np.nan), "target": np.full(n, np.exp(self.ln_start))}
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        s = self.s
+        o = as_batch(obs, s.obs_dim)
+        n = o.shape[0]
+        st, reset = batch_state(state, n, episode_start, self._init)
+        w = o[:, OMEGA] * s.w_scale
+        v_meas = o[:, GROUND_SPEED] * s.v_scale
+        st["v"][reset] = v_meas[reset]
+        v_pred = st["v"] + s.dt * st["vdot"]
+        resid = v_meas - v_pred
+        v = v_pred + self.alpha * resid
+        vdot = st["vdot"] + self.beta / s.dt * resid
+        xi = (w * s.r / s.n_i - v) / np.maximum(np.abs(v), self.v_min)
+
+        # Elasticity from the last dither period (differences of ln xi and ln mu).
+        lx = np.log(np.maximum(xi, 1e-4))
+        lm = np.log(np.maximum(o[:, ADHESION], 1e-4))
+        k = st["k"] % self.n_win
+        rows = np.arange(n)
+        first = reset | (st["clean"] == 0)
+        st["dx"][rows, k] = np.where(first, 0.0, lx - st["lx"])
+        st["dm"][rows, k] = np.where(first, 0.0, lm - st["lm"])
+        clean = np.where(reset, 0, st["clean"] + 1)
+        xph = st["dx"] @ self.basis
+        mph = (st["dm"] @ self.basis) * self.lag
+        x2 = np.abs(xph) ** 2
+        # |X| of a pure dither of amplitude a in ln xi: the DFT of its differences has magnitude
+        # a |1 - exp(-j Omega dt)| N / 2.
+        x_ref = self.dither * abs(1.0 - np.exp(-1j * self.omega * s.dt)) * self.n_win / 2.0
+        valid = (clean > self.n_win) & (np.sqrt(x2) >= self.x_min * x_ref)
+        e = np.where(valid, np.real(mph * np.conj(xph)) / np.maximum(x2, 1e-30), np.nan)
+
+        # Peak seeking on the centre of the creep target.
+        ln_xc = st["ln_xc"]
+        rate = np.clip(self.k_e * s.dt * (np.nan_to_num(e) - self.e_target) / self.e_target, -self.rate_down,
+                       self.rate_up)
+        ln_xc = np.where(valid, ln_xc + rate, ln_xc)
+        runaway = (xi > self.runaway * st["target"]) & ~reset
+        ln_xc = np.where(runaway, np.minimum(ln_xc - self.rate_down, self.ln_start), ln_xc)
+        ln_xc = np.clip(ln_xc, self.ln_min, self.ln_max)
+        phase = self.omega * s.dt * (st["k"] + 1)
+        target = np.exp(ln_xc + self.dither * np.sin(phase))
+
+        # Creep PI on the dithered target.
+        err = np.clip((target - xi) / target, -self.err_clip, 1.0)
+        cap = np.clip(o[:, DEMAND], 0.0, 1.0) * s.available_fraction(w)
+        ln_cap = np.log(np.maximum(cap, 1e-6))
+        ln_u = np.clip(st["ln_u"] + self.ki * err * s.dt, np.log(self.u_min), np.maximum(ln_cap, np.log(self.u_min)))
+        u = np.clip(np.minimum(np.exp(ln_u + self.kp * err), cap), 0.0, 1.0)
+        st.update(v=v, vdot=vdot, ln_u=ln_u, ln_xc=ln_xc, k=st["k"] + 1, clean=clean, lx=lx, lm=lm,
+                  elasticity=np.where(valid, e, st["elasticity"]), target=target)
+        return u.astype(np.float32)[:, None], st
