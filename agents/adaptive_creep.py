@@ -46,7 +46,7 @@ class AdaptiveCreep:
                  x_min: float = 0.2, runaway: float = 2.0, xi_start: float = 0.012, xi_min: float = 0.004,
                  xi_max: float = 0.4, kp: float = 0.6, ki: float = 6.0, err_clip: float = 5.0,
                  alpha: float = 0.08, beta: float = 0.002, v_min: float = 1.0, u_min: float = 0.01,
-                 u_start: float = 0.02):
+                 u_start: float = 0.02, retreat_past: bool = False):
         if scales.obs_dim <= GROUND_SPEED:
             raise ValueError("AdaptiveCreep needs the ground-speed sensor: make the env with ground_speed_sensor=True")
         self.s = scales
@@ -64,6 +64,7 @@ class AdaptiveCreep:
         self.kp, self.ki, self.err_clip = float(kp), float(ki), float(err_clip)
         self.alpha, self.beta, self.v_min = float(alpha), float(beta), float(v_min)
         self.u_min, self.u_start = float(u_min), float(u_start)
+        self.retreat_past = bool(retreat_past)
 
     @classmethod
     def from_env(cls, env, **kw) -> AdaptiveCreep:
@@ -72,7 +73,8 @@ class AdaptiveCreep:
     def _init(self, n: int) -> dict[str, np.ndarray]:
         z = np.zeros(n)
         return {"v": z.copy(), "vdot": z.copy(), "ln_u": np.full(n, np.log(self.u_start)),
-                "ln_xc": np.full(n, self.ln_start), "k": np.zeros(n, dtype=np.int64), "clean": np.zeros(n, dtype=np.int64),
+                "ln_xc": np.full(n, self.ln_start), "k": np.zeros(n, dtype=np.int64),
+                "clean": np.zeros(n, dtype=np.int64),
                 "dx": np.zeros((n, self.n_win)), "dm": np.zeros((n, self.n_win)), "lx": z.copy(), "lm": z.copy(),
                 "elasticity": np.full(n, np.nan), "target": np.full(n, np.exp(self.ln_start))}
 
@@ -112,6 +114,8 @@ class AdaptiveCreep:
         ln_xc = st["ln_xc"]
         rate = np.clip(self.k_e * s.dt * (np.nan_to_num(e) - self.e_target) / self.e_target, -self.rate_down,
                        self.rate_up)
+        if self.retreat_past:  # past the peak: back off at the full rate
+            rate = np.where(np.nan_to_num(e) < 0.0, -self.rate_down, rate)
         ln_xc = np.where(valid, ln_xc + rate, ln_xc)
         runaway = (xi > self.runaway * st["target"]) & ~reset
         ln_xc = np.where(runaway, np.minimum(ln_xc - self.rate_down, self.ln_start), ln_xc)

@@ -78,7 +78,7 @@ def test_held_out_and_validation_scenarios_are_reported_apart():
     assert summ["held_out"]["utilisation"] == pytest.approx(0.7)
     assert summ["validation"]["utilisation"] == pytest.approx(0.2)
     table = markdown_table(recs, ["c"], [r["scenario"] for r in recs])
-    assert "| c | **held-out mean** | 0.700 |" in table and "| c | **validation mean** | 0.200 |" in table
+    assert "| c | **held-out mean** | 2 | 0.700 |" in table and "| c | **validation mean** | 2 | 0.200 |" in table
 
 
 def test_evaluate_py_smoke(tmp_path):
@@ -97,7 +97,7 @@ def test_evaluate_py_smoke(tmp_path):
     assert 0.85 < rec["utilisation"] <= 1.0 and rec["time_past_peak_frac"] < 0.02  # the PI target
     assert (out / "results.csv").read_text().count("\n") == 2
     assert "sensorless_pi" in (out / "results.md").read_text()
-    for fig in ("utilisation.png", "creepage_paper.png", "operating_points.png"):
+    for fig in ("utilisation.png", "creepage_paper.png", "operating_points_paper.png", "intervals.png", "phases.png"):
         assert (out / fig).stat().st_size > 1000
 
 
@@ -116,4 +116,6 @@ def test_paired_differences_against_the_reference():
     assert d["utilisation"]["mean"] == pytest.approx(0.02)
     assert d["utilisation"]["se"] == pytest.approx(np.std([0.02, 0.01, 0.03], ddof=1) / np.sqrt(3))
     assert d["time_past_peak_frac"]["mean"] == pytest.approx(0.01) and d["time_past_peak_frac"]["se"] == 0.0
-    assert "| rl | 3 | +0.0200 +- 0.0058 | +1.00 +- 0.00 |" in paired_table({"rl": d})
+    assert d["utilisation"]["probability_of_improvement"] == 1.0
+    assert d["time_past_peak_frac"]["probability_of_improvement"] == 0.0  # more time past the peak in every pair
+    assert "| rl | 3 | +0.0200 [" in paired_table({"rl": d})

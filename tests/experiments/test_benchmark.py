@@ -13,10 +13,15 @@ from agents import registry
 from railgym.experiments import benchmark
 from railgym.experiments.executors import execute
 
-SHORT = {"name": "short_drop", "duration": 3.0, "initial_speed": 10.0, "vehicle_mode": "dynamic",
-         "rail": {"axis": "time", "segments": [{"start": 0, "condition": "dry"}, {"start": 1.5, "condition": "very_low"}]}}
-SHORT_RISE = {"name": "short_rise", "duration": 3.0, "initial_speed": 12.0, "vehicle_mode": "dynamic",
-              "rail": {"axis": "time", "segments": [{"start": 0, "condition": "low"}, {"start": 1.5, "condition": "dry"}]}}
+
+def _short(name, first, second, speed):
+    return {"name": name, "duration": 3.0, "initial_speed": speed, "vehicle_mode": "dynamic",
+            "rail": {"axis": "time", "segments": [{"start": 0, "condition": first},
+                                                  {"start": 1.5, "condition": second}]}}
+
+
+SHORT = _short("short_drop", "dry", "very_low", 10.0)
+SHORT_RISE = _short("short_rise", "low", "dry", 12.0)
 
 
 def _jobs():
@@ -130,7 +135,8 @@ def test_report_groups_controllers_and_quotes_intervals():
     summary = benchmark.summarise(recs, labels, n_resamples=500)
     summary["paired_vs_sensorless_pi"] = benchmark.paired_differences(recs, labels, n_resamples=500)
     summary["headroom_to_oracle_ceiling"] = benchmark.headroom_to_ceiling(recs, labels, n_resamples=500)
-    summary["information"] = {"sensorless_pi": "sensorless", "creep_pi": "ground_speed", "oracle_ceiling": "privileged"}
+    summary["information"] = {"sensorless_pi": "sensorless", "creep_pi": "ground_speed",
+                              "oracle_ceiling": "privileged"}
     summary["phases"] = benchmark.phase_summary(recs, labels)
     p = summary["paired_vs_sensorless_pi"]["creep_pi"]["utilisation"]
     assert p["mean"] == pytest.approx(-0.2) and p["ci_high"] < 0 and p["probability_of_improvement"] == 0.0
