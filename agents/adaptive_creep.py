@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents._common import ADHESION, DEMAND, GROUND_SPEED, OMEGA, Scales, as_batch, batch_state
+from agents._common import ACCEL, ADHESION, DEMAND, GROUND_SPEED, OMEGA, PREV_ACTION, Scales, as_batch, batch_state
 
 
 class AdaptiveCreep:
@@ -41,12 +41,13 @@ class AdaptiveCreep:
     env_kwargs = {"ground_speed_sensor": True}
     information = "ground_speed"
 
-    def __init__(self, scales: Scales, *, e_target: float = 0.1, k_e: float = 0.5, rate_up: float = 2.0,
-                 rate_down: float = 3.0, dither: float = 0.15, f_dither: float = 2.0, tau_f: float = 0.057,
-                 x_min: float = 0.2, runaway: float = 2.0, xi_start: float = 0.012, xi_min: float = 0.004,
-                 xi_max: float = 0.4, kp: float = 0.6, ki: float = 6.0, err_clip: float = 5.0,
+    def __init__(self, scales: Scales, *, e_target: float = 0.1, k_e: float = 1.0, rate_up: float = 8.0,
+                 rate_down: float = 3.0, dither: float = 0.15, f_dither: float = 5.0, tau_f: float = 0.057,
+                 x_min: float = 0.2, runaway: float = 1.5, brake: float = 0.3, xi_start: float = 0.012,
+                 xi_min: float = 0.004, xi_max: float = 0.4, force: str = "torque_balance",
+                 retreat_past: bool = False, kp: float = 0.6, ki: float = 6.0, err_clip: float = 5.0,
                  alpha: float = 0.08, beta: float = 0.002, v_min: float = 1.0, u_min: float = 0.01,
-                 u_start: float = 0.02, retreat_past: bool = False):
+                 u_start: float = 0.02):
         if scales.obs_dim <= GROUND_SPEED:
             raise ValueError("AdaptiveCreep needs the ground-speed sensor: make the env with ground_speed_sensor=True")
         self.s = scales
@@ -65,6 +66,12 @@ class AdaptiveCreep:
         self.alpha, self.beta, self.v_min = float(alpha), float(beta), float(v_min)
         self.u_min, self.u_start = float(u_min), float(u_start)
         self.retreat_past = bool(retreat_past)
+        if force not in ("ekf", "torque_balance"):
+            raise ValueError(f"AdaptiveCreep: force must be 'ekf' or 'torque_balance', got {force!r}")
+        self.force = force
+        self.brake = float(brake)
+        if force == "torque_balance":
+            self.lag = 1.0 + 0.0j
 
     @classmethod
     def from_env(cls, env, **kw) -> AdaptiveCreep:
@@ -94,7 +101,11 @@ class AdaptiveCreep:
 
         # Elasticity from the last dither period (differences of ln xi and ln mu).
         lx = np.log(np.maximum(xi, 1e-4))
-        lm = np.log(np.maximum(o[:, ADHESION], 1e-4))
+        if self.force == "ekf":
+            mu = o[:, ADHESION]
+        else:  # the shaft balance: the torque applied over the last step minus the inertia's share
+            mu = (o[:, PREV_ACTION] * s.t_max - s.j_eqv * o[:, ACCEL] * s.a_scale) * s.force_per_torque / s.f_n
+        lm = np.log(np.maximum(mu, 1e-4))
         k = st["k"] % self.n_win
         rows = np.arange(n)
         first = reset | (st["clean"] == 0)
@@ -118,7 +129,8 @@ class AdaptiveCreep:
             rate = np.where(np.nan_to_num(e) < 0.0, -self.rate_down, rate)
         ln_xc = np.where(valid, ln_xc + rate, ln_xc)
         runaway = (xi > self.runaway * st["target"]) & ~reset
-        ln_xc = np.where(runaway, np.minimum(ln_xc - self.rate_down, self.ln_start), ln_xc)
+        ln_xc = np.where(runaway, np.minimum(ln_xc, self.ln_start), ln_xc)
+        clean = np.where(runaway, 0, clean)  # the window restarts after the slip
         ln_xc = np.clip(ln_xc, self.ln_min, self.ln_max)
         phase = self.omega * s.dt * (st["k"] + 1)
         target = np.exp(ln_xc + self.dither * np.sin(phase))
@@ -129,6 +141,9 @@ class AdaptiveCreep:
         ln_cap = np.log(np.maximum(cap, 1e-6))
         ln_u = np.clip(st["ln_u"] + self.ki * err * s.dt, np.log(self.u_min), np.maximum(ln_cap, np.log(self.u_min)))
         u = np.clip(np.minimum(np.exp(ln_u + self.kp * err), cap), 0.0, 1.0)
+        if self.brake > 0.0:  # in a runaway slip: brake with a share of the adhesion torque to get back
+            t_adh = np.maximum(o[:, ADHESION], 0.0) * s.f_n / s.force_per_torque
+            u = np.where(runaway, -self.brake * t_adh / s.t_max, u)
         st.update(v=v, vdot=vdot, ln_u=ln_u, ln_xc=ln_xc, k=st["k"] + 1, clean=clean, lx=lx, lm=lm,
                   elasticity=np.where(valid, e, st["elasticity"]), target=target)
         return u.astype(np.float32)[:, None], st

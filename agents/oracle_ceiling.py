@@ -32,7 +32,7 @@ class OracleCeiling:
     env_kwargs = {"privileged": True}
     information = "privileged"
 
-    def __init__(self, scales: Scales, obs_names, *, fraction: float = 0.8, kp: float = 0.6, ki: float = 6.0,
+    def __init__(self, scales: Scales, obs_names, *, fraction: float = 0.9, kp: float = 0.6, ki: float = 6.0,
                  err_clip: float = 5.0, u_min: float = 0.01, u_start: float = 0.02):
         names = tuple(obs_names)[:scales.obs_dim]
         if "privileged_creepage" not in names or "privileged_peak_creepage" not in names:

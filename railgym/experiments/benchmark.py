@@ -145,6 +145,10 @@ def run(factories, scenarios, seeds, out="out/benchmark", episodes: int = 1, pro
     :func:`railgym.experiments.executors.execute`. Returns the records, the summary and the markdown.
     """
     factories = list(factories)
+    bad = [f for f in factories if not (callable(f) and isinstance(getattr(f, "label", None), str))]
+    if bad:
+        raise TypeError(f"controllers must be controller factories (label, env_kwargs, information, __call__(env)), "
+                        f"e.g. agents.registry.factory(name); got {bad!r}")
     labels = [f.label for f in factories]
     if len(set(labels)) != len(labels):
         raise ValueError(f"controller labels must be unique, got {labels}")
