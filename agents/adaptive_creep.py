@@ -19,8 +19,10 @@ Law (per env, every control period ``dt``)
    creepage, 0.1 at 0.6, 0.05 at 0.8), which makes it a condition-independent set-point.
 4. **Peak seeking.** ``d ln xi_c / dt = K_E (E - E*) / E*`` limited to ``[-rate_down, rate_up]``, once the
    window holds a whole clean period with a measurable response (``|X|`` at least ``x_min`` of the dither).
-   While the measured creepage runs away beyond ``runaway`` x the target (an adhesion drop), the centre
-   falls at ``rate_down`` at once, without waiting for the window.
+   While the measured creepage runs away beyond ``runaway`` x the target and ``runaway_abs`` above it (an
+   adhesion drop; the absolute margin keeps the creep sensor's noise from triggering it at small targets),
+   the centre falls back to ``xi_start`` at once, the window restarts and the drive brakes with ``brake`` x
+   the estimated adhesion torque until the wheel is back.
 5. **Creep PI** on ``xi*`` (log domain, anti-windup by clamping to the demand), as in :mod:`agents.creep_pi`.
 
 Tuned only on validation scenarios (random:N with N >= 100000) and the named ones; the README's Results
@@ -42,9 +44,9 @@ class AdaptiveCreep:
     information = "ground_speed"
 
     def __init__(self, scales: Scales, *, e_target: float = 0.1, k_e: float = 1.0, rate_up: float = 8.0,
-                 rate_down: float = 3.0, dither: float = 0.15, f_dither: float = 5.0, tau_f: float = 0.057,
-                 x_min: float = 0.2, runaway: float = 1.5, brake: float = 0.3, xi_start: float = 0.012,
-                 xi_min: float = 0.004, xi_max: float = 0.4, force: str = "torque_balance",
+                 rate_down: float = 3.0, dither: float = 0.25, f_dither: float = 5.0, tau_f: float = 0.057,
+                 x_min: float = 0.2, runaway: float = 1.5, runaway_abs: float = 0.006, brake: float = 0.3,
+                 xi_start: float = 0.012, xi_min: float = 0.006, xi_max: float = 0.4, force: str = "torque_balance",
                  retreat_past: bool = False, kp: float = 0.6, ki: float = 6.0, err_clip: float = 5.0,
                  alpha: float = 0.08, beta: float = 0.002, v_min: float = 1.0, u_min: float = 0.01,
                  u_start: float = 0.02):
@@ -61,6 +63,7 @@ class AdaptiveCreep:
         self.e_target, self.k_e = float(e_target), float(k_e)
         self.rate_up, self.rate_down = float(rate_up) * scales.dt, float(rate_down) * scales.dt
         self.dither, self.x_min, self.runaway = float(dither), float(x_min), float(runaway)
+        self.runaway_abs = float(runaway_abs)
         self.ln_start, self.ln_min, self.ln_max = np.log(xi_start), np.log(xi_min), np.log(xi_max)
         self.kp, self.ki, self.err_clip = float(kp), float(ki), float(err_clip)
         self.alpha, self.beta, self.v_min = float(alpha), float(beta), float(v_min)
@@ -128,7 +131,7 @@ class AdaptiveCreep:
         if self.retreat_past:  # past the peak: back off at the full rate
             rate = np.where(np.nan_to_num(e) < 0.0, -self.rate_down, rate)
         ln_xc = np.where(valid, ln_xc + rate, ln_xc)
-        runaway = (xi > self.runaway * st["target"]) & ~reset
+        runaway = (xi > np.maximum(self.runaway * st["target"], st["target"] + self.runaway_abs)) & ~reset
         ln_xc = np.where(runaway, np.minimum(ln_xc, self.ln_start), ln_xc)
         clean = np.where(runaway, 0, clean)  # the window restarts after the slip
         ln_xc = np.clip(ln_xc, self.ln_min, self.ln_max)

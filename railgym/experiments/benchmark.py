@@ -178,6 +178,8 @@ def run(factories, scenarios, seeds, out="out/benchmark", episodes: int = 1, pro
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0
+    write_json(out / "results.json", records)  # the records first: nothing is lost if a report step fails
+    write_csv_records(out / "results.csv", records)
     info = {f.label: f.information for f in factories}
     summary = summarise(records, labels, n_resamples=n_resamples)
     paired = paired_differences(records, labels, reference, n_resamples=n_resamples)
@@ -190,8 +192,6 @@ def run(factories, scenarios, seeds, out="out/benchmark", episodes: int = 1, pro
     summary["n_episodes"] = len(records)
     summary["backend"] = {"name": backend, "jobs": jobs}
     table = markdown_report(records, labels, order, summary, reference)
-    write_json(out / "results.json", records)
-    write_csv_records(out / "results.csv", records)
     write_text(out / "results.md", table)
     write_json(out / "summary.json", summary)
     figures(out, records, keep, labels, order, info, summary, fig_names)

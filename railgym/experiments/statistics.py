@@ -7,8 +7,9 @@ the edge of the statistical precipice", NeurIPS 2021). The conventions here foll
 * the **interquartile mean** (IQM) is the mean of the middle 50 % of the values (``trim_mean(x, 0.25)``);
 * the **stratified bootstrap** resamples episodes with replacement *within* each stratum (a scenario
   family: the random scenarios, each named scenario, each file), so that every resample keeps the run's mix
-  of families; the interval is the percentile interval of the statistic over the resamples
-  (``scipy.stats.bootstrap`` with one sample per stratum);
+  of families; the interval is the percentile interval of the statistic over the resamples (what
+  ``scipy.stats.bootstrap(..., method="percentile")`` computes with one sample per stratum, here also for
+  strata of a single episode, which scipy refuses);
 * the **probability of improvement** of A over B on paired episodes is the share of pairs in which A is
   better, ties counting one half: ``P(A > B) = mean(1[a > b] + 0.5 1[a == b])``.
 
@@ -58,13 +59,6 @@ class Interval:
         return {"estimate": self.estimate, "ci_low": self.low, "ci_high": self.high}
 
 
-def _pooled(statistic):
-    def stat(*samples, axis=-1):
-        return statistic(np.concatenate(samples, axis=axis), axis=axis)
-
-    return stat
-
-
 def _mean(x, axis=-1):
     return np.mean(x, axis=axis)
 
@@ -97,10 +91,12 @@ def bootstrap_ci(x, strata=None, statistic: str = "mean", confidence: float = CO
     est = float(fn(np.concatenate(groups)))
     if x.size == 1 or all(np.ptp(g) == 0.0 for g in groups):
         return Interval(est, est, est)  # no spread within any stratum: every resample is the same
-    res = stats.bootstrap(tuple(groups), _pooled(fn), n_resamples=int(n_resamples), vectorized=True,
-                          paired=False, confidence_level=confidence, method="percentile",
-                          rng=np.random.default_rng(seed))
-    return Interval(est, float(res.confidence_interval.low), float(res.confidence_interval.high))
+    rng = np.random.default_rng(seed)
+    parts = [g[rng.integers(0, g.size, size=(int(n_resamples), g.size))] for g in groups]
+    boot = fn(np.concatenate(parts, axis=1), axis=1)
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(boot, [alpha, 1.0 - alpha])
+    return Interval(est, float(low), float(high))
 
 
 def probability_of_improvement(a, b, higher_is_better: bool = True) -> float:

@@ -99,3 +99,11 @@ def test_episodes_to_detect_and_describe():
         episodes_to_detect(0.05, 0.0)
     d = describe([1.0, np.nan, 3.0, 2.0])
     assert d["n"] == 3 and d["mean"] == pytest.approx(2.0) and d["ci_low"] <= 2.0 <= d["ci_high"]
+
+
+def test_a_stratum_of_one_value_is_kept_in_every_resample():
+    # Stratum 1 holds a single value (e.g. the paper scenario): every resample contains it once.
+    ci = bootstrap_ci([1.0, 2.0, 3.0, 10.0], [0, 0, 0, 1], seed=0)
+    assert ci.estimate == pytest.approx(4.0)
+    assert (1.0 + 10.0) / 4 + 2.0 <= ci.low + 1e-12 or ci.low >= (3 * 1.0 + 10.0) / 4 - 1e-12
+    assert ci.high <= (3 * 3.0 + 10.0) / 4 + 1e-12
