@@ -25,8 +25,21 @@ Law (per env, every control period ``dt``)
    the estimated adhesion torque until the wheel is back.
 5. **Creep PI** on ``xi*`` (log domain, anti-windup by clamping to the demand), as in :mod:`agents.creep_pi`.
 
-Tuned only on validation scenarios (random:N with N >= 100000) and the named ones; the README's Results
-section lists the measured figures.
+Choices (tuned only on validation scenarios random:100000-100021 and the named ones; the README's Results
+section has the held-out figures):
+
+* The force for the elasticity comes from the shaft balance ``T_applied - J_eqv dw/dt`` (``force=
+  "torque_balance"``), not from the EKF's adhesion estimate: the estimate lags by ~57 ms, and at a 5 Hz
+  dither the lag correction (61 deg) biases ``E`` high when its time constant is off, which walks the
+  operating point towards the peak (``force="ekf"``: 0.932 utilisation but 1.6 % of the time past the peak
+  on the tuning set, against 0.908 / 0.7 %).
+* 5 Hz dither (20 steps per period), amplitude 0.25 in ``ln xi``: 2 Hz tracked too slowly after adhesion
+  rises, 10 Hz was too noisy (5 % past the peak); 0.25 against 0.15 cut the time past the peak from 2.0 to
+  0.7 % for the same utilisation (the Polach curves are flat near the peak, so the swing costs little).
+* ``E*`` = 0.1 (about 0.6 of the peak creepage, 97 % of the peak force): 0.06-0.08 gained < 1 % of
+  utilisation for 2-9x the time past the peak.
+* ``rate_up`` 8 /s with ``K_E`` 1 /s: the climb to a newly higher peak (after a rise, and at the start)
+  is where a slower seeker loses most; ``runaway`` 1.5 x the target and 0.006 above it, with a 0.3 brake.
 """
 
 from __future__ import annotations

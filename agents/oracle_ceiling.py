@@ -14,8 +14,9 @@ creep error ``e = clip((xi* - xi) / xi*, -err_clip, 1)`` with ``xi* = fraction x
 The gains are those of the creep PI (``K_i`` 6 /s, ``K_p`` 0.6, clip 5): with the true creepage there is
 no sensor noise to filter, and the log-domain integrator absorbs the 70-fold spread of the plant gain
 between dry and very-low rail. ``fraction`` sets the trade between utilisation and time past the peak;
-the default is chosen for the most utilisation with at most 2 % of the time past the peak (docs: the
-benchmark section of the README lists the measured figures).
+0.9 gives the most utilisation with at most 2 % of the time past the peak on the validation and named
+scenarios (paper, dry_to_very_low, leaves, oil, random:100000-100011: 0.8 -> 0.962 / 0.9 %,
+0.9 -> 0.965 / 1.2 %; the worst episode, dry_to_very_low, 4.9 %).
 """
 
 from __future__ import annotations
