@@ -52,10 +52,12 @@ def test_batch_equals_single_calls(name):
 def test_operates_left_of_the_peak_and_near_it(name, lo, hi):
     cls, kw = CASES[name]
     env = ReAdhesionEnv(**BASE, **kw)
-    ep = run_episode(cls.from_env(env), env, seed=0, scenario="dry")
+    ep = run_episode(cls.from_env(env), env, seed=0, scenario="low")
     tr = ep.trace
-    late = tr["time_s"] > 10.0
-    ratio = np.median(tr["creepage"][late] / tr["peak_creepage"][late])
+    # where the adhesion (not the demand or the drive's capability) limits the traction
+    limited = (tr["time_s"] > 5.0) & (tr["peak_force_mean_n"] < 0.95 * tr["demand_force_n"])
+    assert np.count_nonzero(limited) > 500
+    ratio = np.median(tr["creepage"][limited] / tr["peak_creepage"][limited])
     assert lo <= ratio <= hi, ratio  # the ceiling's target is 0.9 x the true peak creepage
     assert ep.record["time_past_peak_frac"] < 0.02
     assert ep.record["utilisation"] > 0.9

@@ -79,3 +79,26 @@ def test_random_is_a_validation_scenario_drawn_from_the_seed():
     names = [s.name for s, _ in pairs]
     assert names[0] == names[2] != names[1]
     assert all(benchmark.scenario_group(n) == "validation" for n in names)
+
+
+def test_a_plain_sb3_model_without_json_runs_with_algo_and_label(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    import torch
+    from stable_baselines3 import PPO
+
+    from railgym.envs.readhesion import ReAdhesionEnv
+
+    torch.set_num_threads(1)
+    env = ReAdhesionEnv(**benchmark.BASE_ENV)
+    PPO("MlpPolicy", env, seed=0, device="cpu").save(tmp_path / "model.zip")  # untrained: the plumbing is tested
+    scen = {"name": "short", "duration": 2.0, "initial_speed": 10.0,
+            "rail": {"axis": "time", "segments": [{"start": 0, "condition": "wet"}]}}
+    (tmp_path / "short.json").write_text(json.dumps(scen))
+    out = tmp_path / "bench"
+    rc = evaluate_cli.main(["--policy", str(tmp_path / "model.zip"), "--algo", "ppo", "--label", "mine",
+                            "--controllers", "no_control", "--scenarios", str(tmp_path / "short.json"),
+                            "--backend", "serial", "--no-progress", "--out", str(out)])
+    assert rc == 0
+    recs = json.loads((out / "results.json").read_text())
+    assert sorted(r["controller"] for r in recs) == ["mine", "no_control"]
+    assert json.loads((out / "summary.json").read_text())["information"]["mine"] == "sensorless"
