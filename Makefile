@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q --upgrade pip
 	# torch pinned: 2.13.0 is the CPU build available on this machine (an unpinned torch pulls CUDA).
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e ".[rl,dev,docs]"
+	$(BIN)/pip install -q -e ".[rl,dev,docs,distributed,optimize]"
 	touch $(STAMP)
 
 install: $(STAMP)

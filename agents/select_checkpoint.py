@@ -91,19 +91,21 @@ def main(argv=None) -> int:
     if missing:
         ap.error(f"--steps: no checkpoint at {', '.join(map(str, missing))} in {args.run}; "
                  f"available: {' '.join(map(str, have))}")
+    from agents import registry
     from railgym.experiments import benchmark
 
     scenarios = [f"random:{VALIDATION_FIRST + k}" for k in range(args.n_scenarios)]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        ref = benchmark.run([args.reference], scenarios, [0], out=tmp / "ref", progress=False)["records"]
+        ref = benchmark.run([registry.factory(args.reference)], scenarios, [0], out=tmp / "ref",
+                            progress=False)["records"]
         ref_u, ref_p = _scores(ref)
         print(f"{args.reference}: utilisation {ref_u:.4f}, past the peak {100 * ref_p:.2f} %", flush=True)
         scores = {}
         for steps in chosen:
             prefix = export(args.run, steps, tmp / f"ck_{steps}")
-            recs = benchmark.run(["rl"], scenarios, [0], out=tmp / f"val_{steps}", progress=False,
-                                 policy=prefix)["records"]
+            recs = benchmark.run([registry.policy_factory(prefix, label="rl")], scenarios, [0],
+                                 out=tmp / f"val_{steps}", progress=False)["records"]
             scores[steps] = _scores(recs)
             print(f"{steps}: utilisation {scores[steps][0]:.4f}, past the peak {100 * scores[steps][1]:.2f} %",
                   flush=True)
