@@ -28,6 +28,7 @@ from railgym.envs import task as tk
 from railgym.envs.actions import ACTION_BOUNDS, ACTION_DESIGNS, torque_floor
 from railgym.envs.reward import TERM_NAMES, RewardWeights, weight_vector
 from railgym.envs.task import OBS_CLIP, V_SCALE  # noqa: F401  (re-exported)
+from railgym.estimation.health import MS_NIS_WINDOW, new_monitor, preset_limits
 from railgym.estimation.model import DISCRETISATIONS
 from railgym.physics.capability import cached_capability_table
 from railgym.physics.contact import C_MU0, CONDITION_SIZE, peak_kernel
@@ -43,6 +44,10 @@ BASE_OBS = ("omega_m_est", "accel_est", "load_torque_est", "adhesion_coeff_est",
 #: Truth appended with ``privileged=True`` (never available to a real drive): true creepage [-], true creepage
 #: at the adhesion peak [-], true vehicle speed / V_SCALE.
 PRIVILEGED_OBS = ("privileged_creepage", "privileged_peak_creepage", "privileged_vehicle_speed")
+#: Appended with ``estimator_obs=True`` (what a real drive knows of its estimator): the health flag (1 healthy,
+#: 0 lost or just re-initialised), log10 of the windowed NIS over its mean 2 (about 0 for a consistent filter),
+#: the load-torque estimate's standard deviation / T_max.
+ESTIMATOR_OBS = ("estimator_healthy", "estimator_nis_window_log", "load_torque_est_std")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,6 +65,8 @@ class EnvConfig:
     | flux_source | "estimator" | where the drive takes its flux angle and speed: "estimator" or "true" |
     | ground_speed_sensor | False | append a noisy ground-speed measurement to each frame |
     | ground_speed_noise | 0.05 | [m/s] its standard deviation, in [0, 5] |
+    | estimator_health | True | monitor the estimator and re-initialise it when it is lost (estimation.health) |
+    | estimator_obs | False | append the estimator's health flag, windowed NIS and load-torque std to each frame |
     | privileged | False | append the true creepage, peak creepage and vehicle speed (ceiling controllers) |
     | history | 1 | stacked observation frames, newest first, 1-64 |
     | reward | RewardWeights() | the reward weights (a RewardWeights or a dict of its fields) |
@@ -76,6 +83,8 @@ class EnvConfig:
     flux_source: str = "estimator"
     ground_speed_sensor: bool = False
     ground_speed_noise: float = 0.05
+    estimator_health: bool = True
+    estimator_obs: bool = False
     privileged: bool = False
     history: int = 1
     reward: RewardWeights = field(default_factory=RewardWeights)
@@ -98,6 +107,8 @@ class EnvConfig:
         object.__setattr__(self, "ground_speed_sensor", gss)
         check_range(owner, "ground_speed_noise", self.ground_speed_noise, 0.0, 5.0)
         object.__setattr__(self, "privileged", check_bool(owner, "privileged", self.privileged))
+        object.__setattr__(self, "estimator_health", check_bool(owner, "estimator_health", self.estimator_health))
+        object.__setattr__(self, "estimator_obs", check_bool(owner, "estimator_obs", self.estimator_obs))
         object.__setattr__(self, "history", check_int(owner, "history", self.history, 1, 64))
         object.__setattr__(self, "reward", from_mapping(RewardWeights, self.reward, f"{owner}: reward"))
         if self.max_creepage is not None:
@@ -109,7 +120,7 @@ class EnvConfig:
     @property
     def obs_names(self) -> tuple[str, ...]:
         base = (BASE_OBS + (("ground_speed",) if self.ground_speed_sensor else ())
-                + (PRIVILEGED_OBS if self.privileged else ()))
+                + (ESTIMATOR_OBS if self.estimator_obs else ()) + (PRIVILEGED_OBS if self.privileged else ()))
         if self.history == 1:
             return base
         return tuple(f"{n}[t-{k}]" for k in range(self.history) for n in base)
@@ -231,6 +242,7 @@ class EnvCore:
         self.xh = np.zeros((n, 6))
         self.ph = np.zeros((n, 6, 6))
         self.z = np.zeros((n, 2))
+        self.monitor = np.tile(new_monitor(), (n, 1))
         self.p = np.zeros((n, pre.plant.pack().size))
         self.r_starts = np.full((n, MAX_SEGMENTS), np.inf)
         self.r_table = np.zeros((n, MAX_SEGMENTS, CONDITION_SIZE))
@@ -252,17 +264,20 @@ class EnvCore:
         self.all = np.arange(n)
         self._last = None
         # The named structures the compiled pipeline reads (views of the arrays above).
-        self.state = pl.EnvState(self.t, self.x, self.dstate, self.xh, self.ph, self.z)
+        self.state = pl.EnvState(self.t, self.x, self.dstate, self.xh, self.ph, self.z, self.monitor)
+        self.health = pl.EnvHealth(bool(config.estimator_health), preset_limits(pre), self.p0)
         self.model = pl.EnvModel(self.p, self.d, self.m_est, self.q_est, self.r_est, self.ukf_par, self.est_kind,
                                  self.disc, self.flux_source)
         self.rails = pl.EnvRails(self.r_starts, self.r_table, self.r_trans, self.r_axis)
         self.sensors = pl.EnvSensors(self.noise_std, self.offsets, 0.0)
-        self.pipeline = tk.Pipeline(self.n_samples, self.state, self.model, self.rails, self.sensors, self.out)
+        self.pipeline = tk.Pipeline(self.n_samples, self.state, self.model, self.rails, self.sensors, self.health,
+                                    self.out)
         self.task = tk.TaskModel(
             float(self.t_max), float(self.p_max), float(self.n_i), float(self.r), self.cap_w, self.cap_t,
             float(self.w_scale), float(self.a_scale), float(self.f_n_nominal), float(self.dt), float(self.f_floor),
             weight_vector(config.reward), np.inf if config.max_creepage is None else float(config.max_creepage),
-            float(config.ground_speed_noise), bool(config.ground_speed_sensor), bool(config.privileged),
+            float(config.ground_speed_noise), bool(config.ground_speed_sensor), bool(config.estimator_obs),
+            bool(config.privileged),
             ACTION_DESIGNS.index(config.action), *ACTION_BOUNDS[config.action], torque_floor(float(self.t_max)))
         #: (low, high) of the action space.
         self.action_bounds = ACTION_BOUNDS[config.action]
@@ -278,6 +293,12 @@ class EnvCore:
             wheel_radius=float(self.r), j_eqv=float(dt_par.j_eqv), dt=float(self.dt), sample_period=float(self.ts),
             f_n=float(self.f_n_nominal), speed_scale=float(self.w_scale), accel_scale=float(self.a_scale),
             v_scale=V_SCALE, obs_clip=OBS_CLIP, frame_size=int(self.obs_dim_base))
+
+    def __getstate__(self) -> dict:
+        # The compiled entry point is bound at the first step of each process (it cannot be pickled).
+        state = self.__dict__.copy()
+        state["_entry"] = None
+        return state
 
     def _demand_tables(self, k: int) -> None:
         """(Re)allocate the padded demand tables for up to ``k`` points per axle."""
@@ -326,6 +347,7 @@ class EnvCore:
         # drive magnetised the machine), the known initial speed and T_L = 0.
         self.xh[i] = [self.z[i, 0], self.z[i, 1], self.x[i, 2], self.x[i, 3], self.x[i, 4], 0.0]
         self.ph[i] = self.p0
+        self.monitor[i] = new_monitor()
         self.prev_action[i] = 0.0
         self.prev_w_hat[i] = self.xh[i, 4]
         d_t, d_f = scen.demand_table()
@@ -343,6 +365,10 @@ class EnvCore:
         self.out[i] = 0.0
         self.out[i, pl.Q_W_HAT] = self.xh[i, 4]
         self.out[i, pl.Q_V] = veh.speed
+        self.out[i, pl.Q_TL_VAR] = self.ph[i, 5, 5]
+        self.out[i, pl.Q_HEALTHY] = 1.0
+        self.out[i, pl.Q_NIS_WINDOW] = self.monitor[i, MS_NIS_WINDOW]
+        self.out[i, pl.Q_NIS_OK] = 1.0
         # The truth at the start (rolling, zero creepage): rail condition and adhesion peak.
         cond = np.zeros(CONDITION_SIZE)
         outs = np.zeros(OUTPUT_SIZE)

@@ -7,7 +7,9 @@ the drive sample shared with the Simulator and the experiments (``railgym.physic
     -> plant RK4 substeps -> current sensors (seeded noise) -> estimator step (EKF / UKF / oracle)
 
 and accumulates the truth needed for the reward and evaluation (adhesion impulse, wear, time past the
-adhesion peak, maximum creepage). ``railgym.envs.task`` wraps it into the whole compiled env step.
+adhesion peak, maximum creepage). After each estimator step the health monitor
+(``railgym.estimation.health``) checks the estimate and re-initialises a lost filter. ``railgym.envs.task``
+wraps it into the whole compiled env step.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
+from railgym.estimation.health import MS_HEALTHY, MS_NIS_OK, MS_NIS_WINDOW, MS_RESETS, health_step_kernel
 from railgym.physics.contact import C_MU0, peak_kernel
 from railgym.physics.drive import D_TS, DS_TREF, DS_UMOD
 from railgym.physics.plant import (
@@ -58,10 +61,10 @@ PEAK_MAX_CREEPAGE = 1.5
 #: Output columns of the pipeline (one row per env), see ``axle_step_kernel``.
 OUT_FIELDS = ("w_hat", "tl_hat", "tl_var", "xi", "slip", "f", "f_mean", "v", "s", "te", "t_ref", "mu0", "f_peak",
               "xi_peak", "wear", "past_peak", "xi_max", "slip_max", "nis", "trace_p", "recoveries", "w", "tl",
-              "umod", "f_peak_mean")
+              "umod", "f_peak_mean", "resets", "healthy", "nis_window", "nis_ok")
 (Q_W_HAT, Q_TL_HAT, Q_TL_VAR, Q_XI, Q_SLIP, Q_F, Q_F_MEAN, Q_V, Q_S, Q_TE, Q_TREF, Q_MU0, Q_F_PEAK,
  Q_XI_PEAK, Q_WEAR, Q_PAST_PEAK, Q_XI_MAX, Q_SLIP_MAX, Q_NIS, Q_TRACE_P, Q_RECOVER, Q_W, Q_TL, Q_UMOD,
- Q_F_PEAK_MEAN) = range(len(OUT_FIELDS))
+ Q_F_PEAK_MEAN, Q_RESETS, Q_HEALTHY, Q_NIS_WINDOW, Q_NIS_OK) = range(len(OUT_FIELDS))
 OUT_SIZE = len(OUT_FIELDS)
 
 
@@ -72,7 +75,8 @@ EnvModel = SampleModel
 
 class EnvState(NamedTuple):
     """The batched state: ``t`` (N,) [s], ``x`` (N, 7), ``drive`` (N, DRIVE_STATE_SIZE), ``xh`` (N, 6),
-    ``ph`` (N, 6, 6), ``z`` (N, 2) (see :class:`railgym.physics.sample.AxleState`)."""
+    ``ph`` (N, 6, 6), ``z`` (N, 2) (see :class:`railgym.physics.sample.AxleState`), ``monitor``
+    (N, MONITOR_SIZE) the estimator health monitors (``railgym.estimation.health``)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -80,6 +84,17 @@ class EnvState(NamedTuple):
     xh: np.ndarray
     ph: np.ndarray
     z: np.ndarray
+    monitor: np.ndarray
+
+
+class EnvHealth(NamedTuple):
+    """The estimator health monitor's settings: ``enabled``, its ``limits``
+    (``railgym.estimation.health.preset_limits``) and the covariance ``p0`` (6, 6) a re-initialised filter
+    starts from."""
+
+    enabled: bool
+    limits: np.ndarray
+    p0: np.ndarray
 
 
 class EnvRails(NamedTuple):
@@ -102,10 +117,11 @@ class EnvSensors(NamedTuple):
 
 
 @nb.njit(cache=True)
-def axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, out):
+def axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, health, out):
     """Advance env ``i`` by ``n_samples`` drive samples with torque command ``t_cmd[i]`` [N m]; write its
     outputs (``OUT_FIELDS``) into ``out[i]``. ``noise`` (N, n_samples, 2) is standard normal. Every work
-    array is local, so envs can be advanced on different threads."""
+    array is local, so envs can be advanced on different threads. With ``health.enabled`` the monitor
+    ``st.monitor[i]`` checks the estimate after every sample (and re-initialises a lost filter)."""
     b = new_buffers()
     work = np.zeros(len(WORK_FIELDS))
     s = AxleState(st.x[i], st.drive[i], st.xh[i], st.ph[i], st.z[i], work)
@@ -124,6 +140,9 @@ def axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, out)
     nis = 0.0
     recov = 0.0
     umod = 0.0
+    healthy = 1.0
+    monitor = st.monitor[i]
+    watch = health.enabled and m.estimator != EST_ORACLE
     outs = b.outs
     for k in range(n_samples):
         _, _, rec, nis_k = drive_sample_kernel(st.t[i], t_cmd[i], noise[i, k, 0] * sensors.std[i, 0],
@@ -131,6 +150,10 @@ def axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, out)
         st.t[i] += ts
         recov += rec
         nis += nis_k
+        if watch:
+            health_step_kernel(s.xh, s.ph, s.z[0], s.z[1], nis_k, monitor, health.limits, health.p0, np.nan)
+            if monitor[MS_HEALTHY] < healthy:
+                healthy = monitor[MS_HEALTHY]
         if s.drive[DS_UMOD] > umod:
             umod = s.drive[DS_UMOD]
         a_xi = abs(outs[O_XI])
@@ -172,21 +195,25 @@ def axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, out)
     o[Q_TL] = outs[O_TL]
     o[Q_UMOD] = umod
     o[Q_F_PEAK_MEAN] = 0.5 * (f_star0 + f_end)
+    o[Q_RESETS] = monitor[MS_RESETS]
+    o[Q_HEALTHY] = healthy
+    o[Q_NIS_WINDOW] = monitor[MS_NIS_WINDOW]
+    o[Q_NIS_OK] = monitor[MS_NIS_OK]
 
 
 @nb.njit(cache=True)
-def control_step_kernel(n_samples, t_cmd, noise, st, model, rails, sensors, out):
+def control_step_kernel(n_samples, t_cmd, noise, st, model, rails, sensors, health, out):
     """All envs, one after the other (see ``axle_step_kernel`` for the arguments)."""
     for i in range(st.x.shape[0]):
-        axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, out)
+        axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, health, out)
 
 
 @nb.njit(cache=True, parallel=True)
-def control_step_parallel_kernel(n_samples, t_cmd, noise, st, model, rails, sensors, out):
+def control_step_parallel_kernel(n_samples, t_cmd, noise, st, model, rails, sensors, health, out):
     """All envs spread over numba's threads; the same numbers as ``control_step_kernel`` (envs are independent)."""
     for i in nb.prange(st.x.shape[0]):
-        axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, out)
+        axle_step_kernel(i, n_samples, t_cmd, noise, st, model, rails, sensors, health, out)
 
 
-__all__ = ["EST_EKF", "EST_ORACLE", "EST_UKF", "FLUX_ESTIMATED", "FLUX_TRUE", "EnvModel", "EnvRails",
+__all__ = ["EST_EKF", "EST_ORACLE", "EST_UKF", "FLUX_ESTIMATED", "FLUX_TRUE", "EnvHealth", "EnvModel", "EnvRails",
            "EnvSensors", "EnvState", "OUT_FIELDS", "axle_step_kernel", "control_step_kernel"]

@@ -62,7 +62,8 @@ class ReAdhesionEnv(gym.Env):
     ## Observation Space
 
     ``Box(-10, 10, (6 * history,), float32)`` (+1 per frame with ``ground_speed_sensor=True``, +3 with
-    ``privileged=True``), newest frame first; ``env.obs_names`` labels every entry:
+    ``estimator_obs=True``, +3 with ``privileged=True``, in that order), newest frame first;
+    ``env.obs_names`` labels every entry:
 
     | Num | Observation | Normalised by | Source |
     |---|---|---|---|
@@ -73,6 +74,9 @@ class ReAdhesionEnv(gym.Env):
     | 4 | driver's traction demand [-] | fraction of the available torque min(T_max, P_max/omega) | known (driver) |
     | 5 | previous action [-] | - | known |
     | 6 | ground speed V [m/s] (only with ``ground_speed_sensor``) | 30 m/s | measured (noisy) |
+    | +0 | estimator health flag [-]: 1 healthy, 0 lost (``estimator_obs``) | - | estimator monitor |
+    | +1 | log10(windowed NIS / 2) [-]: about 0 if consistent (``estimator_obs``) | - | estimator monitor |
+    | +2 | standard deviation of the load-torque estimate [N m] (``estimator_obs``) | T_max | estimated (EKF) |
     | +0 | true creepage xi [-] (only with ``privileged``) | - | **privileged** (truth) |
     | +1 | true creepage at the adhesion peak xi* [-] (only with ``privileged``) | - | **privileged** (truth) |
     | +2 | true vehicle speed V [m/s] (only with ``privileged``) | 30 m/s | **privileged** (truth) |
@@ -84,6 +88,14 @@ class ReAdhesionEnv(gym.Env):
 
     With ``estimator="oracle"`` entries 0-3 are the *true* states (privileged information, for
     ablations only).
+
+    The estimator is watched (``estimator_health=True``, railgym.estimation.health): after every drive
+    sample its state is checked against bounds from the nameplate, its covariance trace against a limit
+    and its windowed NIS against a divergence threshold; a lost filter is re-initialised from the measured
+    currents, the rated flux and its last trusted speed. ``info["estimator_resets"]`` counts the
+    re-initialisations of the episode, ``info["estimator_healthy"]`` is 0 on a step in which the filter
+    was lost, ``info["estimator_nis_window"]`` is the windowed NIS (mean 2 for a consistent filter) and
+    ``info["estimator_nis_consistent"]`` 1.0 while it lies inside its two-sided 95 % chi-square bounds.
 
     ## Rewards
 
@@ -135,6 +147,8 @@ class ReAdhesionEnv(gym.Env):
     | flux_source | "estimator" | "estimator" (sensorless drive), "true" |
     | ground_speed_sensor | False | add a noisy ground-speed measurement (for creep controllers) |
     | ground_speed_noise | 0.05 | its standard deviation [m/s] |
+    | estimator_health | True | watch the estimator and re-initialise it when it is lost |
+    | estimator_obs | False | append the estimator's health flag, windowed NIS and load-torque std |
     | privileged | False | append the true creepage, peak creepage and vehicle speed (ceiling controllers only) |
     | history | 1 | number of stacked observation frames, 1-64 |
     | reward | RewardWeights() | a RewardWeights or a dict of its fields |

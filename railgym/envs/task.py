@@ -33,14 +33,15 @@ INFO_FIELDS = (
     "adhesion_force_mean_n", "peak_force_n", "peak_force_mean_n", "peak_creepage", "vehicle_speed_mps",
     "position_m", "mu_0", "motor_speed_radps", "motor_speed_est_radps", "motor_torque_nm", "load_torque_nm",
     "load_torque_est_nm", "torque_ref_nm", "voltage_modulation", "wear_increment_j", "time_past_peak_s",
-    "estimator_nis", "estimator_trace_p", "estimator_recoveries", "time_s", "adhesion_force_est_n",
+    "estimator_nis", "estimator_trace_p", "estimator_recoveries", "estimator_resets", "estimator_healthy",
+    "estimator_nis_window", "estimator_nis_consistent", "time_s", "adhesion_force_est_n",
     "adhesion_force_est_std_n", "demand_fraction", "demand_force_n", "target_force_n", "torque_cmd_nm",
 )
 #: The pipeline column behind each of the first info values.
 _INFO_FROM_PIPELINE = (pl.Q_XI, pl.Q_XI_MAX, pl.Q_SLIP, pl.Q_SLIP_MAX, pl.Q_F, pl.Q_F_MEAN, pl.Q_F_PEAK,
                        pl.Q_F_PEAK_MEAN, pl.Q_XI_PEAK, pl.Q_V, pl.Q_S, pl.Q_MU0, pl.Q_W, pl.Q_W_HAT, pl.Q_TE, pl.Q_TL,
                        pl.Q_TL_HAT, pl.Q_TREF, pl.Q_UMOD, pl.Q_WEAR, pl.Q_PAST_PEAK, pl.Q_NIS, pl.Q_TRACE_P,
-                       pl.Q_RECOVER)
+                       pl.Q_RECOVER, pl.Q_RESETS, pl.Q_HEALTHY, pl.Q_NIS_WINDOW, pl.Q_NIS_OK)
 INFO_FROM_PIPELINE = np.array(_INFO_FROM_PIPELINE, dtype=np.int64)
 (I_TIME, I_F_EST, I_F_EST_STD, I_DEMAND, I_F_DEMAND, I_F_TARGET, I_T_CMD) = (
     INFO_FIELDS.index(n) for n in ("time_s", "adhesion_force_est_n", "adhesion_force_est_std_n", "demand_fraction",
@@ -56,8 +57,9 @@ class TaskModel(NamedTuple):
     """The task's constants: nameplate (``t_max`` [N m], ``p_max`` [W], ``n_i``, ``r`` [m]), the drive's
     capability table (``cap_w`` [rad/s], ``cap_t`` [N m]), the observation scales (``w_scale`` [rad/s],
     ``a_scale`` [rad/s^2], ``f_n`` [N]), ``dt`` [s], ``f_floor`` [N], the reward weights (``TERM_NAMES``
-    order), ``max_creepage`` (inf: none), the ground-speed noise [m/s], the observation layout flags and the
-    action design (``railgym.envs.actions``: its code, bounds and ``T_min`` [N m])."""
+    order), ``max_creepage`` (inf: none), the ground-speed noise [m/s], the observation layout flags
+    (ground-speed sensor, estimator-health entries, privileged truth) and the action design
+    (``railgym.envs.actions``: its code, bounds and ``T_min`` [N m])."""
 
     t_max: float
     p_max: float
@@ -74,6 +76,7 @@ class TaskModel(NamedTuple):
     max_creepage: float
     ground_noise: float
     ground_sensor: bool
+    estimator_obs: bool
     privileged: bool
     action_design: int
     action_lo: float
@@ -105,6 +108,7 @@ class Pipeline(NamedTuple):
     model: pl.EnvModel
     rails: pl.EnvRails
     sensors: pl.EnvSensors
+    health: pl.EnvHealth
     out: np.ndarray
 
 
@@ -142,6 +146,11 @@ def observation_frame_kernel(i, ground, pipe, task, ts, frame):
     if task.ground_sensor:
         frame[k] = (o[pl.Q_V] + ground * task.ground_noise) / V_SCALE
         k += 1
+    if task.estimator_obs:
+        frame[k] = o[pl.Q_HEALTHY]
+        frame[k + 1] = np.log10(max(o[pl.Q_NIS_WINDOW], 1e-6) / 2.0)
+        frame[k + 2] = np.sqrt(max(o[pl.Q_TL_VAR], 0.0)) / task.t_max
+        k += 3
     if task.privileged:
         frame[k] = o[pl.Q_XI]
         frame[k + 1] = o[pl.Q_XI_PEAK]
@@ -247,7 +256,7 @@ def env_step_kernel(actions, noise, ground, pipe, task, ts, res):
     t_cmd = np.empty(actions.shape[0])
     _before(actions, pipe, task, ts, res, t_cmd)
     pl.control_step_kernel(pipe.n_samples, t_cmd, noise, pipe.state, pipe.model, pipe.rails, pipe.sensors,
-                           pipe.out)
+                           pipe.health, pipe.out)
     _after(actions, ground, pipe, task, ts, res)
 
 
@@ -257,7 +266,7 @@ def env_step_parallel_kernel(actions, noise, ground, pipe, task, ts, res):
     t_cmd = np.empty(actions.shape[0])
     _before(actions, pipe, task, ts, res, t_cmd)
     pl.control_step_parallel_kernel(pipe.n_samples, t_cmd, noise, pipe.state, pipe.model, pipe.rails,
-                                    pipe.sensors, pipe.out)
+                                    pipe.sensors, pipe.health, pipe.out)
     _after(actions, ground, pipe, task, ts, res)
 
 

@@ -313,3 +313,49 @@ def test_privileged_observation_equals_the_truth_in_info():
     assert idx == [6, 7, 8]
     with pytest.raises(ValueError, match="privileged"):
         ReAdhesionEnv(privileged="yes")
+
+
+def _diverge(env):
+    """Throw the EKF's speed estimate where its RK4 prediction is unstable (n_p omega T_s > 2.8), as a filter
+    lost after a bad start would be."""
+    env.unwrapped.core.xh[0, 4] = 4000.0  # rad/s, about 10x the truth
+
+
+def test_a_lost_estimator_is_reinitialised_and_reported():
+    """With the health monitor (the default) a diverged EKF is re-initialised, counted in info and flagged;
+    its speed estimate is back near the truth within 1 s. Without it the same filter stays lost. Nominal
+    runs never reset (the pinned trajectories are unchanged with the monitor on)."""
+    runs = {}
+    for health in (True, False):
+        env = ReAdhesionEnv(scenario="dry", estimator_health=health, max_creepage=None)
+        env.reset(seed=0)
+        a = np.array([0.3], dtype=np.float32)
+        for _ in range(100):
+            _, _, _, _, info = env.step(a)
+        assert info["estimator_resets"] == 0 and info["estimator_healthy"] == 1.0
+        _diverge(env)
+        infos = [env.step(a)[4] for _ in range(100)]  # 1 s
+        runs[health] = infos
+    on, off = runs[True], runs[False]
+    assert on[-1]["estimator_resets"] >= 1 and min(i["estimator_healthy"] for i in on) == 0.0
+    err_on = abs(on[-1]["motor_speed_est_radps"] - on[-1]["motor_speed_radps"]) / on[-1]["motor_speed_radps"]
+    err_off = abs(off[-1]["motor_speed_est_radps"] - off[-1]["motor_speed_radps"]) / off[-1]["motor_speed_radps"]
+    assert err_on < 0.01, err_on
+    assert off[-1]["estimator_resets"] == 0 and not err_off < 0.1  # lost (or NaN)
+
+
+def test_estimator_observation_entries_equal_info():
+    from railgym.envs.core import ESTIMATOR_OBS
+
+    env = ReAdhesionEnv(scenario="dry", estimator_obs=True, ground_speed_sensor=True)
+    assert env.obs_names[7:10] == ESTIMATOR_OBS and env.observation_space.shape == (10,)
+    obs, _ = env.reset(seed=1)
+    assert obs[7] == 1.0 and obs[8] == 0.0  # healthy; windowed NIS at its mean 2
+    t_max = env.unwrapped.nameplate.torque_limit
+    k = env.unwrapped.nameplate.force_per_torque
+    for _ in range(30):
+        obs, _, _, _, info = env.step(np.array([0.3], dtype=np.float32))
+        expected = [info["estimator_healthy"], np.log10(info["estimator_nis_window"] / 2.0),
+                    info["adhesion_force_est_std_n"] / k / t_max]
+        np.testing.assert_allclose(obs[7:10], np.array(expected, dtype=np.float32), rtol=1e-6, atol=1e-7)
+    assert 0.0 < info["estimator_nis_window"] < 10.0

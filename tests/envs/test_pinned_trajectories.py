@@ -41,4 +41,11 @@ def test_trajectory_is_unchanged(run):
     expected = {k: REF[k] for k in REF.files if k.startswith(run + "/")}
     assert set(got) == set(expected)
     for key, ref in expected.items():
-        np.testing.assert_array_equal(got[key], ref, err_msg=key)
+        value = got[key]
+        if key.endswith("/info_keys"):  # info keys added since the reference must not change the old ones
+            assert set(ref.tolist()) <= set(value.tolist()), key
+            continue
+        if key.endswith("/info") and key + "_keys" in expected:
+            names = got[key + "_keys"].tolist()
+            value = value[:, [names.index(n) for n in expected[key + "_keys"].tolist()]]
+        np.testing.assert_array_equal(value, ref, err_msg=key)
