@@ -541,6 +541,9 @@ def learn(exp: Experiment) -> None:
     """Train up to ``exp.n_timesteps`` (a whole number of rollouts: stops exactly there)."""
     remaining = exp.n_timesteps - exp.model.num_timesteps
     if remaining > 0:
+        from railgym.envs.readhesion import compile_kernels
+
+        compile_kernels()  # before the progress bar starts: its rate and ETA then count training, not compiling
         exp.model.learn(total_timesteps=remaining, callback=exp.callback, progress_bar=exp.progress,
                         reset_num_timesteps=exp.resumed_from is None, tb_log_name="run")
 

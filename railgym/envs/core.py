@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from railgym._numba_cache import first_run_notice
 from railgym._validation import (
     check_bool,
     check_choice,
@@ -204,6 +205,7 @@ class EnvCore:
     """N axles, batched. All randomness comes from the generators passed to :meth:`reset_one` / :meth:`step`."""
 
     def __init__(self, n: int, config: EnvConfig, parallel: bool = False):
+        first_run_notice()  # one line on stderr while numba compiles the kernels for the first time
         self.n = int(n)
         self.cfg = config
         pre = get_preset(config.preset)

@@ -28,6 +28,16 @@ def spawn_rngs(parent: np.random.Generator) -> tuple[np.random.Generator, np.ran
     return np.random.default_rng(scen), np.random.default_rng(sensors)
 
 
+def compile_kernels(**options) -> None:
+    """Compile (or load from numba's cache) the env's kernels in this process: one reset and one step of an
+    env with ``options``. Long runs call it before they start their clocks and progress bars; processes
+    started afterwards load the kernels from the cache."""
+    env = ReAdhesionEnv(**{"scenario": "dry", **options})
+    env.reset(seed=0)
+    env.step(np.zeros(1, dtype=np.float32))
+    env.close()
+
+
 class ReAdhesionEnv(gym.Env):
     """
     ## Description

@@ -164,6 +164,9 @@ def run(factories, scenarios, seeds, out="out/benchmark", episodes: int = 1, pro
     job_list = make_jobs(labels, pairs, episodes, set(fig_names))
     by_label = {f.label: f for f in factories}
     out.mkdir(parents=True, exist_ok=True)
+    from railgym.envs.readhesion import compile_kernels
+
+    compile_kernels(**BASE_ENV)  # so that the progress bar's rate (and ETA) counts episodes, not compilation
     bar = _progress(len(job_list), progress)
     records: list[dict | None] = [None] * len(job_list)
     keep: dict[tuple[str, str], tuple[dict, dict]] = {}
