@@ -223,7 +223,7 @@ class ReAdhesionEnv(gym.Env):
                 raise ValueError(f"reset options: unknown key(s) {unknown}; allowed: ['scenario']")
             from railgym.scenarios import get_scenario
 
-            scenario = get_scenario(options["scenario"])
+            scenario = get_scenario(options["scenario"], rng=scen_rng)
         self.core.reset_one(0, scen_rng, self._sensor_rng, scenario)
         self._rngs = [self._sensor_rng]
         self._not_ready = None
