@@ -190,7 +190,7 @@ def test_peak_agrees_with_numeric_optimisation(name, v):
     assert polach_force(xi_star * 0.99, v, name) < f_star > polach_force(xi_star * 1.01, v, name)
 
 
-# The design notes' figures at V = 15 m/s (paper's curves as printed, per wheel).
+# The peaks at V = 15 m/s of docs/design.md, "Polach formulation" (the paper's curves as printed, per wheel).
 DESIGN_NOTES_PEAKS = {"dry": (0.145, 21.3e3), "wet": (0.055, 11.0e3), "low": (0.028, 2.82e3),
                       "very_low": (0.018, 1.49e3)}
 
@@ -203,7 +203,7 @@ def test_peaks_at_15_mps_match_design_notes(name):
     assert abs(xi_star - xi_dn) <= 0.0005
     half_unit = 0.5 * 10.0 ** (math.floor(math.log10(f_dn)) - 2)
     assert abs(f_star - f_dn) <= half_unit
-    if name == "dry":  # the design notes' adhesion coefficient at the dry peak, F / F_N = 0.356
+    if name == "dry":  # docs/design.md, "Polach formulation": mu at the dry peak, F / F_N = 0.356
         assert f_star / F_N == pytest.approx(0.356, abs=5e-4)
 
 
