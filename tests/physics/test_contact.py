@@ -208,7 +208,8 @@ def test_peaks_at_15_mps_match_design_notes(name):
 
 
 def test_peak_moves_with_speed():
-    """Design notes: dry xi* 0.48 at 1 m/s; the peak creepage falls as the speed rises (to about 28 m/s)."""
+    """docs/design.md, "Polach formulation": dry xi* 0.48 at 1 m/s; the peak creepage falls as the speed rises
+    (to about 28 m/s)."""
     assert peak("dry", 1.0)[0] == pytest.approx(0.48, abs=0.005)
     xs = [peak("dry", v)[0] for v in (1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0)]
     assert all(a > b for a, b in zip(xs, xs[1:], strict=False))
