@@ -191,13 +191,13 @@ def test_peak_agrees_with_numeric_optimisation(name, v):
 
 
 # The peaks at V = 15 m/s of docs/design.md, "Polach formulation" (the paper's curves as printed, per wheel).
-DESIGN_NOTES_PEAKS = {"dry": (0.145, 21.3e3), "wet": (0.055, 11.0e3), "low": (0.028, 2.82e3),
+DESIGN_PEAKS_15MPS = {"dry": (0.145, 21.3e3), "wet": (0.055, 11.0e3), "low": (0.028, 2.82e3),
                       "very_low": (0.018, 1.49e3)}
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_peaks_at_15_mps_match_design_notes(name):
-    xi_dn, f_dn = DESIGN_NOTES_PEAKS[name]
+def test_peaks_at_15_mps_match_the_design_document(name):
+    xi_dn, f_dn = DESIGN_PEAKS_15MPS[name]
     xi_star, f_star = peak(name, 15.0)
     # to the quoted precision: half a unit in the last printed digit (xi to 3 decimals, F to 3 figures)
     assert abs(xi_star - xi_dn) <= 0.0005
