@@ -93,7 +93,7 @@ def report(summary: dict) -> str:
         lines.append(f"| {s} | {unit} | " + " | ".join(cells) + " |")
     n = c["n_steps"]
     lines += ["", f"### Run time, {n:,} steps of 1 ms (Table 3; paper: Matlab, hardware unknown)", "",
-              "| estimator | this machine [s] | us/step | paper [s] |", "|---|---|---|---|"]
+              "| estimator | railgym [s] | us/step | paper [s] |", "|---|---|---|---|"]
     for name, key, paper in (("EKF (railgym)", "ekf", 2.6), ("UKF (railgym)", "ukf", 9.2)):
         rt = c[key]["runtime_s"]
         lines.append(f"| {name} | {rt:.4f} | {rt / n * 1e6:.2f} | {paper} |")
