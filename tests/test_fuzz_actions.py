@@ -79,8 +79,6 @@ not_numbers = st.one_of(st.text(max_size=8), st.binary(max_size=4), st.none(), s
                         st.just({"a": 1}), st.just(object()), st.just(np.array(["0.5"])))
 
 
-@pytest.mark.xfail(strict=False, reason="step() does not yet refuse every non-number or misshaped action "
-                   "(strings, bools, bytes and shape (1, 2) are read as numbers or reshaped)")
 @fuzz_settings(100)
 @given(st.one_of(not_numbers, misshaped, hostile_scalars.filter(lambda v: not isinstance(v, (int, float, np.number))
                                                                  or isinstance(v, (bool, np.bool_))),
@@ -116,8 +114,6 @@ def test_vector_actions_of_shape_n_or_n1_are_applied(vec, values, shape):
     np.testing.assert_array_equal(info["action_clipped"], np.abs(values) > 1.0)
 
 
-@pytest.mark.xfail(strict=False, reason="the vector env's step() reshapes actions of any size N instead of "
-                   "refusing shapes other than (N,) and (N, 1)")
 @pytest.mark.parametrize("shape", [(1, N_VEC), (N_VEC, 1, 1), (1, 1, N_VEC)])
 def test_vector_actions_of_another_shape_are_refused(vec, shape):
     vec.reset(seed=0)
