@@ -4,9 +4,9 @@
 ``time_past_peak_frac`` (railgym.evaluation) of every finished training episode into that step's info,
 so that ``VecMonitor(info_keywords=EPISODE_METRICS)`` adds them to the episode record and
 :class:`RunCallback` logs their means (``rollout/ep_utilisation_mean``, ``rollout/ep_past_peak_mean``).
-The railgym VecEnv's info carries no per-step truth (its last step's values are overwritten by the
-autoreset), so the wrapper reads the batch's truth after each step: an episode's figures cover all its
-steps but the last (for a 10 ms step, 1 in 1,000-3,000).
+The railgym VecEnv's info carries no per-step truth, so the wrapper reads the batch's truth after each
+step (``core.info_batch()``: an axle that was just autoreset keeps its final step's info): an episode's
+figures cover all its steps.
 
 ``RunCallback`` acts at rollout boundaries (after a policy update, before the next rollout: the one point
 where model, envs and generators form a state that continues exactly): every ``eval_freq`` steps it
@@ -54,12 +54,11 @@ class EpisodeMetrics(VecEnvWrapper):
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
-        info = self.venv.core.info_batch()
-        live = ~np.asarray(dones, dtype=bool)
+        info = self.venv.core.info_batch()  # the step's info (an autoreset axle keeps its final step's)
         achievable = np.maximum(np.minimum(info["demand_force_n"], info["peak_force_mean_n"]), 0.0)
         step = np.stack([info["adhesion_force_mean_n"], achievable, info["time_past_peak_s"],
                          np.ones(self.num_envs)], axis=1)
-        self._acc[live] += step[live]
+        self._acc += step
         for i in np.flatnonzero(dones):
             f, a, past, n = self._acc[i]
             infos[i]["utilisation"] = float(f / a) if a > 0 else float("nan")

@@ -290,6 +290,8 @@ class EnvCore:
         self._entry = None
         self._no_ground = np.zeros(n)
         self._segment_names: list[list[str]] = [[""]] * n
+        # The segment names of the episodes the info rows belong to (an autoreset after the step keeps them).
+        self._row_names = self._segment_names
         self.nameplate = Nameplate(
             torque_limit=float(self.t_max), power_limit=float(self.p_max), gear_ratio=float(self.n_i),
             wheel_radius=float(self.r), j_eqv=float(dt_par.j_eqv), dt=float(self.dt), sample_period=float(self.ts),
@@ -426,6 +428,7 @@ class EnvCore:
         if self._entry is None:
             self._entry = _entry_point(self._kernel, args)
         self._entry(*args)
+        self._row_names = self._segment_names.copy()
         r = self.res
         return r.obs, r.reward, r.terminated, r.truncated
 
@@ -433,18 +436,19 @@ class EnvCore:
         """The last step's info for axle ``i`` as Python scalars (keys carry units)."""
         row = self.res.info[i].tolist()
         info = dict(zip(tk.INFO_FIELDS, row, strict=False))
-        info["condition"] = self._segment_names[i][int(row[tk.I_SEGMENT])]
+        info["condition"] = self._row_names[i][int(row[tk.I_SEGMENT])]
         info["action_clipped"] = row[tk.I_CLIPPED] > 0.0
         info["action_clip_count"] = int(self.clip_count[i])
         info["reward_terms"] = dict(zip(TERM_NAMES, row[tk.I_TERMS:tk.I_CLIPPED], strict=True))
         return info
 
     def info_batch(self) -> dict:
-        """The last step's info for all axles as arrays (views of one copy of the info rows)."""
+        """The last step's info for all axles as arrays (views of one copy of the info rows). An axle reset
+        since the step (a vector env's autoreset) keeps the info of its episode's final step."""
         rows = self.res.info.copy()
         info = {name: rows[:, j] for j, name in enumerate(tk.INFO_FIELDS)}
         seg = rows[:, tk.I_SEGMENT].astype(np.int64)
-        info["condition"] = np.array([self._segment_names[i][seg[i]] for i in range(self.n)])
+        info["condition"] = np.array([self._row_names[i][seg[i]] for i in range(self.n)])
         info["action_clipped"] = rows[:, tk.I_CLIPPED] > 0.0
         info["action_clip_count"] = self.clip_count.copy()
         info["reward_terms"] = {n: rows[:, tk.I_TERMS + k] for k, n in enumerate(TERM_NAMES)}

@@ -28,11 +28,9 @@ def test_episode_metrics_match_the_benchmarks_over_the_episode():
         if done[0]:
             break
     assert done[0] and (term or trunc)
-    # The wrapper sees every step's truth but the last (the VecEnv's autoreset overwrites it).
-    ref = episode_metrics({k: np.asarray(v[:-1], dtype=float) for k, v in trace.items()}, env.core.dt)
+    # The wrapper sees every step's truth, the last included (the autoreset keeps the final step's info).
+    ref = episode_metrics({k: np.asarray(v, dtype=float) for k, v in trace.items()}, env.core.dt)
     ep = infos[0]["episode"]
     assert np.isclose(ep["utilisation"], ref["utilisation"], rtol=1e-12)
     assert np.isclose(ep["time_past_peak_frac"], ref["time_past_peak_frac"], rtol=1e-12, atol=1e-15)
     assert 0.0 < ep["utilisation"] <= 1.05 and ep["l"] == len(trace["time_s"])
-    full = episode_metrics({k: np.asarray(v, dtype=float) for k, v in trace.items()}, env.core.dt)
-    assert abs(ep["utilisation"] - full["utilisation"]) < 2e-3  # one step of a whole episode
