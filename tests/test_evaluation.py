@@ -94,7 +94,7 @@ def test_evaluate_py_smoke(tmp_path):
                 "recovery_time_s", "wear_energy_j", "adhesion_force_rmse_n"):
         assert key in rec
     assert rec["controller"] == "sensorless_pi" and rec["scenario"] == "paper" and rec["seed"] == 3
-    assert 0.85 < rec["utilisation"] <= 1.0 and rec["time_past_peak_frac"] < 0.02  # the sensorless PI's target on the paper schedule
+    assert 0.85 < rec["utilisation"] <= 1.0 and rec["time_past_peak_frac"] < 0.02  # the PI's paper target
     assert (out / "results.csv").read_text().count("\n") == 2
     assert "sensorless_pi" in (out / "results.md").read_text()
     for fig in ("utilisation.png", "creepage_paper.png", "operating_points_paper.png", "intervals.png", "phases.png"):
