@@ -33,6 +33,17 @@ CORR_EIG_FLOOR = 1e-9
 _JACOBI_SWEEPS = 60
 
 
+@nb.njit(cache=True, inline="always")
+def matmul_kernel(a, b, out, n):
+    """``out = a @ b`` for (n, n) matrices, summed in index order (``out`` must alias neither input)."""
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += a[i, k] * b[k, j]
+            out[i, j] = acc
+
+
 @nb.njit(cache=True)
 def chol_kernel(a, lo, n):
     """Lower Cholesky factor of the leading ``n x n`` block of ``a`` into ``lo``; False if not PD."""

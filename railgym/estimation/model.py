@@ -49,6 +49,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from railgym.estimation._linalg import matmul_kernel
 from railgym.physics.motor import (
     M_CA,
     M_CFR,
@@ -203,6 +204,19 @@ def _stage_jacobian(xs, m, coef, d):
     d[4, 5] += a45
 
 
+@nb.njit(cache=True, inline="always")
+def _jacobian_stage(x, k_prev, c, w, u_a, u_b, m, xs, k, d, f_jac):
+    """One RK4 stage of the map and its Jacobian: ``xs = x + c k_prev``, ``k = g(xs)``, ``d <- A(xs)(I + c d)``,
+    ``f_jac += w d``."""
+    for i in range(N_X):
+        xs[i] = x[i] + c * k_prev[i]
+    model_rhs_kernel(xs, u_a, u_b, m, k)
+    _stage_jacobian(xs, m, c, d)
+    for i in range(N_X):
+        for j in range(N_X):
+            f_jac[i, j] += w * d[i, j]
+
+
 @nb.njit(cache=True)
 def _rk4_jacobian(x, u_a, u_b, m, h, out, f_jac, work):
     """One RK4 step of ``h`` and the exact Jacobian of that map (``out`` must not alias ``x``)."""
@@ -219,30 +233,9 @@ def _rk4_jacobian(x, u_a, u_b, m, h, out, f_jac, work):
             d[i, j] = a[i, j]
             f_jac[i, j] = h6 * a[i, j]
         f_jac[i, i] += 1.0
-    # Stage 2.
-    for i in range(N_X):
-        xs[i] = x[i] + h2 * k1[i]
-    model_rhs_kernel(xs, u_a, u_b, m, k2)
-    _stage_jacobian(xs, m, h2, d)
-    for i in range(N_X):
-        for j in range(N_X):
-            f_jac[i, j] += 2.0 * h6 * d[i, j]
-    # Stage 3.
-    for i in range(N_X):
-        xs[i] = x[i] + h2 * k2[i]
-    model_rhs_kernel(xs, u_a, u_b, m, k3)
-    _stage_jacobian(xs, m, h2, d)
-    for i in range(N_X):
-        for j in range(N_X):
-            f_jac[i, j] += 2.0 * h6 * d[i, j]
-    # Stage 4.
-    for i in range(N_X):
-        xs[i] = x[i] + h * k3[i]
-    model_rhs_kernel(xs, u_a, u_b, m, k4)
-    _stage_jacobian(xs, m, h, d)
-    for i in range(N_X):
-        for j in range(N_X):
-            f_jac[i, j] += h6 * d[i, j]
+    _jacobian_stage(x, k1, h2, 2.0 * h6, u_a, u_b, m, xs, k2, d, f_jac)  # stage 2
+    _jacobian_stage(x, k2, h2, 2.0 * h6, u_a, u_b, m, xs, k3, d, f_jac)  # stage 3
+    _jacobian_stage(x, k3, h, h6, u_a, u_b, m, xs, k4, d, f_jac)  # stage 4
     for i in range(N_X):
         out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
@@ -274,12 +267,7 @@ def model_step_jacobian_kernel(x, u_a, u_b, m, ts, disc, out, f_jac, work):
         for i in range(N_X):
             xi[i] = out[i]
         _rk4_jacobian(xi, u_a, u_b, m, h, out, fs, work)
-        for i in range(N_X):
-            for j in range(N_X):
-                acc = 0.0
-                for k in range(N_X):
-                    acc += fs[i, k] * f_jac[k, j]
-                ft[i, j] = acc
+        matmul_kernel(fs, f_jac, ft, N_X)
         for i in range(N_X):
             for j in range(N_X):
                 f_jac[i, j] = ft[i, j]

@@ -36,6 +36,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from railgym.estimation._linalg import matmul_kernel
 from railgym.estimation.model import MODEL_WORK_ROWS, N_X, disc_code, model_step_jacobian_kernel
 
 
@@ -76,12 +77,7 @@ def pcrlb_recursion_kernel(f_seq, Q, R, P0, bound):
             B[i, j] = P0[i, j]
     for k in range(n):
         F = f_seq[k]
-        for i in range(N_X):
-            for j in range(N_X):
-                s = 0.0
-                for a in range(N_X):
-                    s += F[i, a] * B[a, j]
-                M[i, j] = s
+        matmul_kernel(F, B, M, N_X)
         for i in range(N_X):
             for j in range(i, N_X):
                 s = Q[i, j]
