@@ -46,7 +46,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents._common import ACCEL, ADHESION, DEMAND, GROUND_SPEED, OMEGA, PREV_ACTION, Scales, as_batch, batch_state
+from agents._common import (
+    ACCEL,
+    ADHESION,
+    DEMAND,
+    GROUND_SPEED,
+    OMEGA,
+    PREV_ACTION,
+    Scales,
+    as_batch,
+    batch_state,
+    ground_speed_creepage,
+)
 
 
 class AdaptiveCreep:
@@ -107,13 +118,8 @@ class AdaptiveCreep:
         n = o.shape[0]
         st, reset = batch_state(state, n, episode_start, self._init)
         w = o[:, OMEGA] * s.w_scale
-        v_meas = o[:, GROUND_SPEED] * s.v_scale
-        st["v"][reset] = v_meas[reset]
-        v_pred = st["v"] + s.dt * st["vdot"]
-        resid = v_meas - v_pred
-        v = v_pred + self.alpha * resid
-        vdot = st["vdot"] + self.beta / s.dt * resid
-        xi = (w * s.r / s.n_i - v) / np.maximum(np.abs(v), self.v_min)
+        xi, v, vdot = ground_speed_creepage(w, o[:, GROUND_SPEED] * s.v_scale, st, reset, s.dt, self.alpha,
+                                            self.beta, self.v_min, s.r, s.n_i)
 
         # Elasticity from the last dither period (differences of ln xi and ln mu).
         lx = np.log(np.maximum(xi, 1e-4))

@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents._common import DEMAND, GROUND_SPEED, OMEGA, Scales, as_batch, batch_state
+from agents._common import DEMAND, GROUND_SPEED, OMEGA, Scales, as_batch, batch_state, ground_speed_creepage
 
 
 class CreepPI:
@@ -80,15 +80,8 @@ class CreepPI:
         n = o.shape[0]
         st, reset = batch_state(state, n, episode_start, self._init)
         w = o[:, OMEGA] * s.w_scale
-        v_meas = o[:, GROUND_SPEED] * s.v_scale
-        st["v"][reset] = v_meas[reset]
-        # alpha-beta tracker on the ground speed (tracks an acceleration without lag, smooths the noise)
-        v_pred = st["v"] + s.dt * st["vdot"]
-        resid = v_meas - v_pred
-        v = v_pred + self.alpha * resid
-        vdot = st["vdot"] + self.beta / s.dt * resid
-        v_ref = np.maximum(np.abs(v), self.v_min)
-        xi = (w * s.r / s.n_i - v) / v_ref
+        xi, v, vdot = ground_speed_creepage(w, o[:, GROUND_SPEED] * s.v_scale, st, reset, s.dt, self.alpha,
+                                            self.beta, self.v_min, s.r, s.n_i)
         err = np.clip((self.target - xi) / self.target, -self.err_clip, 1.0)
         cap = np.clip(o[:, DEMAND], 0.0, 1.0) * s.available_fraction(w)
         ln_cap = np.log(np.maximum(cap, 1e-6))
