@@ -39,7 +39,7 @@ class EpisodeMetrics(VecEnvWrapper):
         core = getattr(venv, "core", None)
         if core is None or not hasattr(core, "info_batch"):
             raise TypeError("EpisodeMetrics wraps a railgym VecEnv (railgym.envs.sb3_vec.RailVecEnv)")
-        self._dt = float(core.dt)
+        self._dt = float(venv.nameplate.dt)
         self._acc = np.zeros((venv.num_envs, 4))  # sum F_mean, sum F_achievable, sum past-peak s, steps
 
     def get_wrapper_state(self) -> dict:

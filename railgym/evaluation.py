@@ -78,7 +78,7 @@ def run_episode(controller, env: gym.Env, seed: int, scenario=None, max_steps: i
         if terminated or truncated or (max_steps is not None and n >= max_steps):
             break
     arrays = {k: np.asarray(v, dtype=float) for k, v in trace.items()}
-    dt = env.unwrapped.core.dt
+    dt = env.unwrapped.nameplate.dt
     record = {"scenario": info0["scenario"], "seed": int(seed)}
     record.update(episode_metrics(arrays, dt, terminated=bool(terminated)))
     return Episode(record, arrays)
