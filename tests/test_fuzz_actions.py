@@ -70,6 +70,12 @@ def test_real_actions_are_applied_and_non_finite_ones_refused(env, value, form):
     assert info["torque_cmd_nm"] == pytest.approx(np.clip(v, -1.0, 1.0) * env.core.t_max)
 
 
+def _one_real_number(v) -> bool:
+    """A one-element list holding a real number (int, float or numpy number, not a bool) is a valid action."""
+    return (isinstance(v, list) and len(v) == 1 and isinstance(v[0], (int, float, np.integer, np.floating))
+            and not isinstance(v[0], (bool, np.bool_)))
+
+
 misshaped = st.one_of(
     st.lists(finite, min_size=2, max_size=4), st.just([]), st.just(np.zeros(0)), st.just(np.zeros((1, 2))),
     st.just(np.zeros(2)),
@@ -82,7 +88,7 @@ not_numbers = st.one_of(st.text(max_size=8), st.binary(max_size=4), st.none(), s
 @fuzz_settings(100)
 @given(st.one_of(not_numbers, misshaped, hostile_scalars.filter(lambda v: not isinstance(v, (int, float, np.number))
                                                                  or isinstance(v, (bool, np.bool_))),
-                 hostile_values.filter(lambda v: isinstance(v, (list, dict)))))
+                 hostile_values.filter(lambda v: isinstance(v, (list, dict)) and not _one_real_number(v))))
 def test_non_numbers_and_misshaped_actions_are_refused_naming_the_action(env, action):
     env.reset(seed=0)
     with watchdog(), pytest.raises((ValueError, TypeError), match="action"):

@@ -177,7 +177,11 @@ def as_actions(actions, n: int) -> np.ndarray:
     """The actions of ``n`` axles as a fresh float64 ``(n,)`` array: real numbers (no strings, bytes, complex or
     bools), finite, of shape ``(n,)`` or ``(n, 1)`` (a single env: any one-element array). Else a
     TypeError / ValueError naming the action."""
-    arr = np.asarray(actions)
+    try:
+        arr = np.asarray(actions)
+    except (TypeError, ValueError):  # ragged or otherwise not an array of numbers
+        raise TypeError(f"ReAdhesion-v0: the action must be real numbers (a float array), got "
+                        f"{type(actions).__name__} that is not an array of numbers") from None
     if arr.dtype.kind not in "iuf":
         raise TypeError(f"ReAdhesion-v0: the action must be real numbers (a float array), got dtype {arr.dtype}")
     if n == 1:
