@@ -64,14 +64,16 @@ def has_compiled_kernels(path: Path | None = None) -> bool:
 
 def first_run_notice(stream: TextIO | None = None) -> bool:
     """Print :data:`NOTICE` as one line on ``stream`` (default standard error) if the cache holds no compiled
-    kernel yet, at most once per process. Returns whether it printed.
+    kernel yet; the cache is looked at once per process. Returns whether it printed.
 
     Call it right before the first call of a compiled kernel (creating an env, a benchmark run).
     """
     global _notified
-    if _notified or has_compiled_kernels():
+    if _notified:  # the cache is looked at once per process (envs are created often)
         return False
     _notified = True
+    if has_compiled_kernels():
+        return False
     out = sys.stderr if stream is None else stream
     print(NOTICE, file=out, flush=True)
     return True
