@@ -34,9 +34,10 @@ from railgym.envs.vector import ReAdhesionVectorEnv
 OPTS = {"scenario": "dry", "max_creepage": None, "control_period": 0.01}
 
 
-def time_single(env, steps: int) -> float:
+def time_single(env, steps: int, a=None) -> tuple[float, float]:
+    """(wall s, CPU s) of ``steps`` steps with the constant action ``a`` (default 0.4), after a warm-up."""
+    a = np.array([0.4], dtype=np.float32) if a is None else a
     env.reset(seed=0)
-    a = np.array([0.4], dtype=np.float32)
     for _ in range(50):
         env.step(a)
     env.reset(seed=1)
@@ -74,17 +75,7 @@ def time_gem(steps: int) -> dict | None:
         return None
     env = gem.make("Cont-TC-SCIM-v0")
     tau = float(env.unwrapped.physical_system.tau)
-    a = np.full(env.action_space.shape, 0.1, dtype=np.float32)
-    env.reset(seed=0)
-    for _ in range(50):
-        env.step(a)
-    env.reset(seed=1)
-    t0, c0 = time.perf_counter(), time.process_time()
-    for _ in range(steps):
-        _, _, term, trunc, _ = env.step(a)
-        if term or trunc:
-            env.reset()
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    wall, cpu = time_single(env, steps, np.full(env.action_space.shape, 0.1, dtype=np.float32))
     version = importlib.metadata.version("gym-electric-motor")
     return {"what": f"gym-electric-motor {version} Cont-TC-SCIM-v0 (tau = {tau:g} s)", "envs": 1,
             "steps_per_s": steps / wall, "sim_s_per_wall_s": steps * tau / wall, "cpu_us_per_step": 1e6 * cpu / steps}

@@ -249,39 +249,47 @@ def _yaml_prescan(text: str, max_depth: int, max_nodes: int) -> None:
         loader.dispose()
 
 
-def _yaml_check_graph(root, max_depth: int, max_nodes: int) -> None:
-    """Count the nodes of the composed graph as construction would expand them (aliases included)."""
+def _check_tree(root, children, max_depth: int, max_nodes: int, too_many: str, too_deep: str) -> None:
+    """Walk a tree (without recursion) from ``root``, ``children(node)`` giving a node's children, and refuse it
+    with ``too_many`` past ``max_nodes`` nodes or ``too_deep`` past ``max_depth`` levels."""
     stack = [(root, 1)]
     count = 0
     while stack:
         node, depth = stack.pop()
         count += 1
         if count > max_nodes:
-            raise _Refused(f"expands to more than {max_nodes} values (aliases: *name references to &name anchors)")
+            raise _Refused(too_many)
         if depth > max_depth:
-            raise _Refused(f"nested deeper than {max_depth} levels after expanding aliases")
-        if isinstance(node, yaml.SequenceNode):
-            stack.extend((child, depth + 1) for child in node.value)
-        elif isinstance(node, yaml.MappingNode):
-            for k, v in node.value:
-                stack.append((k, depth + 1))
-                stack.append((v, depth + 1))
+            raise _Refused(too_deep)
+        stack.extend((child, depth + 1) for child in children(node))
+
+
+def _yaml_children(node):
+    if isinstance(node, yaml.SequenceNode):
+        return node.value
+    if isinstance(node, yaml.MappingNode):
+        return [item for pair in node.value for item in pair]
+    return ()
+
+
+def _json_children(value):
+    if isinstance(value, list):
+        return value
+    if isinstance(value, dict):
+        return value.values()
+    return ()
+
+
+def _yaml_check_graph(root, max_depth: int, max_nodes: int) -> None:
+    """Count the nodes of the composed graph as construction would expand them (aliases included)."""
+    _check_tree(root, _yaml_children, max_depth, max_nodes,
+                f"expands to more than {max_nodes} values (aliases: *name references to &name anchors)",
+                f"nested deeper than {max_depth} levels after expanding aliases")
 
 
 def _json_check(data, max_depth: int, max_nodes: int) -> None:
-    stack = [(data, 1)]
-    count = 0
-    while stack:
-        value, depth = stack.pop()
-        count += 1
-        if count > max_nodes:
-            raise _Refused(f"more than {max_nodes} values")
-        if depth > max_depth:
-            raise _Refused(f"nested deeper than {max_depth} levels")
-        if isinstance(value, list):
-            stack.extend((v, depth + 1) for v in value)
-        elif isinstance(value, dict):
-            stack.extend((v, depth + 1) for v in value.values())
+    _check_tree(data, _json_children, max_depth, max_nodes, f"more than {max_nodes} values",
+                f"nested deeper than {max_depth} levels")
 
 
 class _Refused(Exception):
