@@ -81,20 +81,32 @@ def time_gem(steps: int) -> dict | None:
             "steps_per_s": steps / wall, "sim_s_per_wall_s": steps * tau / wall, "cpu_us_per_step": 1e6 * cpu / steps}
 
 
+BIAS_DISCRETISATIONS = ("euler", "rk4", "rk4x2", "rk4x4", "adaptive")
+BIAS_REFERENCE = "rk4x16"
+
+
 def estimator_bias() -> list[dict]:
     """The env estimator's load-torque bias per discretisation (``--estimator-bias``): mean estimated minus
-    mean true T_L over the second of a 2 s run (steps 100-199), at a standstill start (0.2 m/s, dry, action
-    0.5), at top speed (40 m/s, dry, 0.3) and in runaway slip (very low rail, 1.0, no termination)."""
+    mean true T_L over the second of a 2 s run (steps 100-199) on the traction preset, from a standstill
+    start to top speed on dry rail (action 0.3-0.5) and in runaway slip on very low rail (action 1.0, no
+    termination). Each bias is also given against the 16-substep prediction's (the discretisation error:
+    what remains at 16 substeps is not the discretisation's, it is the same at 4, 8 and 16), in % of the
+    true torque and of the rated torque (3,600 N m)."""
     from railgym.physics.rail import RailSchedule
     from railgym.scenarios import Scenario
 
-    cases = {"standstill": ("dry", 0.2, 0.5), "top speed": ("dry", 40.0, 0.3), "runaway slip": ("very_low", 10.0, 1.0)}
+    cases = {"standstill 0.2 m/s": ("dry", 0.2, 0.5), "dry 10 m/s": ("dry", 10.0, 0.3),
+             "dry 20 m/s": ("dry", 20.0, 0.3), "dry 30 m/s": ("dry", 30.0, 0.3),
+             "top speed 40 m/s": ("dry", 40.0, 0.3), "runaway slip 10 m/s": ("very_low", 10.0, 1.0),
+             "runaway slip 40 m/s": ("very_low", 40.0, 1.0)}
     rows = []
-    for disc in ("euler", "rk4", "rk4x2", "rk4x4"):
-        for name, (rail, speed, a) in cases.items():
+    for name, (rail, speed, a) in cases.items():
+        ref = None
+        for disc in (BIAS_REFERENCE, *BIAS_DISCRETISATIONS):
             scen = Scenario(name=name, schedule=RailSchedule.constant(rail), initial_speed=speed, duration=2.0)
             env = ReAdhesionEnv(scenario=scen, discretisation=disc, max_creepage=None)
             env.reset(seed=0)
+            rated = env.nameplate.torque_limit
             est, true = [], []
             c0 = 0.0
             for k in range(200):
@@ -105,14 +117,20 @@ def estimator_bias() -> list[dict]:
                     est.append(info["load_torque_est_nm"])
                     true.append(info["load_torque_nm"])
             t_true, t_est = float(np.mean(true)), float(np.mean(est))
+            if ref is None:
+                ref = t_est
             rows.append({"discretisation": disc, "case": name, "t_l_true_nm": t_true, "t_l_est_nm": t_est,
                          "bias_percent": 100.0 * (t_est - t_true) / abs(t_true),
+                         "disc_error_nm": t_est - ref, "disc_error_percent": 100.0 * (t_est - ref) / abs(t_true),
+                         "disc_error_percent_rated": 100.0 * (t_est - ref) / rated,
                          "cpu_us_per_step": 1e6 * (time.process_time() - c0) / 100})
-    print("| discretisation | case | T_L true [N m] | T_L estimated [N m] | bias | CPU us per step |")
-    print("|---|---|---|---|---|---|")
+    print("| case | discretisation | T_L true [N m] | T_L estimated [N m] | bias | against 16 substeps "
+          "[N m] | [% of T_L] | CPU us per step |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['discretisation']} | {r['case']} | {r['t_l_true_nm']:.1f} | {r['t_l_est_nm']:.1f} | "
-              f"{r['bias_percent']:+.2f} % | {r['cpu_us_per_step']:.0f} |")
+        print(f"| {r['case']} | {r['discretisation']} | {r['t_l_true_nm']:.1f} | {r['t_l_est_nm']:.2f} | "
+              f"{r['bias_percent']:+.2f} % | {r['disc_error_nm']:+.3f} | {r['disc_error_percent']:+.2f} % | "
+              f"{r['cpu_us_per_step']:.0f} |")
     return rows
 
 

@@ -61,7 +61,7 @@ class EnvConfig:
     | preset | "traction" | the drive, motor, drivetrain, contact and estimator tuning: "traction", "paper" |
     | scenario | "paper" | a name of ``list_scenarios()``, "random", "random:N", a .yaml/.json path, a Scenario |
     | estimator | "ekf" | the estimator inside the step: "ekf", "ukf", "oracle" (the truth, ablations only) |
-    | discretisation | "rk4" | the estimator's model step: "euler", "rk4", "rk4x2", "rk4x4" (RK4 substeps) |
+    | discretisation | "adaptive" | the estimator's model step: "euler", "rk4", "rk4x2/x4/x16", "adaptive" |
     | control_period | 0.01 | [s] a whole multiple of the drive's sample period, in [1e-4, 1] |
     | flux_source | "estimator" | where the drive takes its flux angle and speed: "estimator" or "true" |
     | ground_speed_sensor | False | append a noisy ground-speed measurement to each frame |
@@ -79,7 +79,7 @@ class EnvConfig:
     preset: str = "traction"
     scenario: object = "paper"
     estimator: str = "ekf"
-    discretisation: str = "rk4"
+    discretisation: str = "adaptive"
     control_period: float = 0.01
     flux_source: str = "estimator"
     ground_speed_sensor: bool = False

@@ -152,7 +152,7 @@ class ReAdhesionEnv(gym.Env):
     | preset | "traction" | "traction", "paper" |
     | scenario | "paper" | a name of ``list_scenarios()``, "random", "random:N", a .yaml/.json path, a Scenario |
     | estimator | "ekf" | "ekf", "ukf", "oracle" |
-    | discretisation | "rk4" | the estimator's: "euler", "rk4", "rk4x2", "rk4x4" (RK4 substeps per sample) |
+    | discretisation | "adaptive" | the estimator's: "euler", "rk4", "rk4x2", "rk4x4", "rk4x16", "adaptive" |
     | control_period | 0.01 | a whole multiple of the drive's sample period, in [1e-4, 1] s |
     | flux_source | "estimator" | "estimator" (sensorless drive), "true" |
     | ground_speed_sensor | False | add a noisy ground-speed measurement (for creep controllers) |

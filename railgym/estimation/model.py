@@ -33,10 +33,16 @@ Discretisation (``disc``; ``DISCRETISATIONS`` maps names to codes):
       dk_4 = A(X_4)(I + T_s dk_3),  F = I + T_s/6 (dk_1 + 2 dk_2 + 2 dk_3 + dk_4),
 
   checked against central finite differences in the tests.
-* ``"rk4x2"``, ``"rk4x4"`` (kernel code k = 2, 4; any k >= 1 works in the kernels): k RK4 substeps of
-  ``T_s / k``, the Jacobian the product of the substeps'. On the paper preset one RK4 step over 1 ms
-  leaves the EKF's T_L 0.024 N m above the time-averaged true load torque; two substeps 0.002 N m,
-  four 0.0003 N m (tests/estimation/test_convergence.py), at 1.8x and 3.4x the cost per step.
+* ``"rk4x2"``, ``"rk4x4"``, ``"rk4x16"`` (kernel code k = 2, 4, 16; any k >= 1 works in the kernels):
+  k RK4 substeps of ``T_s / k``, the Jacobian the product of the substeps'. On the paper preset one RK4
+  step over 1 ms leaves the EKF's T_L 0.024 N m above the time-averaged true load torque; two substeps
+  0.002 N m, four 0.0003 N m (tests/estimation/test_convergence.py), at 1.8x and 3.4x the cost per step.
+* ``"adaptive"`` (-1): k chosen per prediction from the predicted state's speed, the fewest substeps with
+  ``n_p |omega_m| T_s / k <= ADAPTIVE_MAX_ANGLE`` (0.3 rad; at most 16). The RK4 error of the rotating
+  current and flux grows with the electrical angle turned in one step; below 0.3 rad per substep the load
+  torque is within 0.05 % of the rated torque of the 16-substep prediction at every speed
+  (``python benchmarks/bench_env.py --estimator-bias``), and at low speed it costs what ``"rk4"`` costs.
+  The Jacobian is the exact derivative of the map at the count ``x`` selects.
 
 ``m`` is the packed motor block (``MotorParams.pack(j_eqv, c_v)``); any longer vector that starts with
 it (the plant's packed vector) works too, since the kernels read only the block's indices.
@@ -71,9 +77,15 @@ N_Z = 2  # measurements
 STATE_NAMES = ("i_sa", "i_sb", "psi_ra", "psi_rb", "omega_m", "T_L")
 STATE_UNITS = ("A", "A", "Wb", "Wb", "rad/s", "N m")
 
-DISC_EULER, DISC_RK4 = 0, 1
-# Kernel code k >= 1 means k RK4 substeps of ts / k (with u held); the names offered:
-DISCRETISATIONS = {"euler": DISC_EULER, "rk4": DISC_RK4, "rk4x2": 2, "rk4x4": 4}
+DISC_EULER, DISC_RK4, DISC_ADAPTIVE = 0, 1, -1
+# Kernel code k >= 1 means k RK4 substeps of ts / k (with u held), -1 the adaptive count; the names offered:
+DISCRETISATIONS = {"euler": DISC_EULER, "rk4": DISC_RK4, "rk4x2": 2, "rk4x4": 4, "rk4x16": 16,
+                   "adaptive": DISC_ADAPTIVE}
+# "adaptive": the fewest RK4 substeps that keep the electrical rotation of one substep,
+# n_p |omega_m| T_s / k, at or below ADAPTIVE_MAX_ANGLE [rad] (at most ADAPTIVE_MAX_SUBSTEPS; a non-finite
+# speed takes the most).
+ADAPTIVE_MAX_ANGLE = 0.3
+ADAPTIVE_MAX_SUBSTEPS = 16
 
 # Rows of the model work array: k1..k4, stage state, substep state; A (6 rows); D (6); T (6);
 # substep Jacobian (6); product scratch (6).
@@ -123,10 +135,23 @@ def _rk4(x, u_a, u_b, m, h, out, work):
         out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
+@nb.njit(cache=True, inline="always")
+def substeps_kernel(x, m, ts, disc):
+    """The number of RK4 substeps a code asks for at state ``x`` (0: euler)."""
+    if disc >= 0:
+        return disc
+    angle = m[M_NP] * abs(x[4]) * ts
+    if not angle < ADAPTIVE_MAX_SUBSTEPS * ADAPTIVE_MAX_ANGLE:  # also NaN
+        return ADAPTIVE_MAX_SUBSTEPS
+    k = int(np.ceil(angle / ADAPTIVE_MAX_ANGLE))
+    return k if k > 1 else 1
+
+
 @nb.njit(cache=True)
 def model_step_kernel(x, u_a, u_b, m, ts, disc, out, work):
     """Discrete transition ``out = f(x, u)`` over ``ts`` with ``u`` held (``disc``: 0 euler, k >= 1: k
-    RK4 substeps). ``out`` must not alias ``x``."""
+    RK4 substeps, -1: adaptive). ``out`` must not alias ``x``."""
+    disc = substeps_kernel(x, m, ts, disc)
     if disc == DISC_EULER:
         k1 = work[_W_K1]
         model_rhs_kernel(x, u_a, u_b, m, k1)
@@ -243,7 +268,9 @@ def _rk4_jacobian(x, u_a, u_b, m, h, out, f_jac, work):
 @nb.njit(cache=True)
 def model_step_jacobian_kernel(x, u_a, u_b, m, ts, disc, out, f_jac, work):
     """``out = f(x, u)`` and ``f_jac = df/dx`` (6, 6), the exact derivative of the discrete map (for k
-    substeps the product of the substeps' Jacobians). ``out`` must not alias ``x``."""
+    substeps the product of the substeps' Jacobians; -1: adaptive, the count fixed by ``x``, so ``f_jac`` is
+    the exact derivative wherever the count does not change). ``out`` must not alias ``x``."""
+    disc = substeps_kernel(x, m, ts, disc)
     if disc == DISC_EULER:
         k1 = work[_W_K1]
         a = work[_W_A:_W_A + N_X]

@@ -52,7 +52,7 @@ def single_env_run(prefix: str, steps: int = STEPS, **options) -> dict[str, np.n
 def vector_env_run(prefix: str, n: int = 3, steps: int = STEPS) -> dict[str, np.ndarray]:
     from railgym.envs.vector import ReAdhesionVectorEnv
 
-    venv = ReAdhesionVectorEnv(num_envs=n, scenario="random", max_creepage=0.2)
+    venv = ReAdhesionVectorEnv(num_envs=n, scenario="random", max_creepage=0.2, discretisation="rk4")
     obs, _ = venv.reset(seed=21)
     obs_l, rew, done, creep = [obs], [], [], []
     for k in range(steps):
@@ -93,12 +93,15 @@ def low_speed_run(prefix: str) -> dict[str, np.ndarray]:
 
 def make() -> dict[str, np.ndarray]:
     data: dict[str, np.ndarray] = {}
-    data.update(single_env_run("env_ekf_dry_to_very_low", scenario="dry_to_very_low"))
-    data.update(single_env_run("env_ekf_random5", scenario="random:5"))
+    # The runs made before the "adaptive" estimator default keep the one-step "rk4" they were pinned with.
+    data.update(single_env_run("env_ekf_dry_to_very_low", scenario="dry_to_very_low", discretisation="rk4"))
+    data.update(single_env_run("env_ekf_random5", scenario="random:5", discretisation="rk4"))
     data.update(single_env_run("env_ukf_paper_hist", steps=120, scenario="random:9", preset="paper",
-                               estimator="ukf", history=3, ground_speed_sensor=True, privileged=True))
+                               estimator="ukf", history=3, ground_speed_sensor=True, privileged=True,
+                               discretisation="rk4"))
     data.update(single_env_run("env_oracle_true_flux", steps=120, scenario="leaves", estimator="oracle",
-                               flux_source="true", max_creepage=None))
+                               flux_source="true", max_creepage=None, discretisation="rk4"))
+    data.update(single_env_run("env_ekf_adaptive_dry_to_very_low", scenario="dry_to_very_low"))
     data.update(vector_env_run("vec3"))
     data.update(simulator_run("simulator"))
     data.update(low_speed_run("low_speed"))

@@ -162,7 +162,7 @@ def test_controller_protocol():
     assert not isinstance(object(), Controller)
 
 
-@pytest.mark.parametrize("disc", ["euler", "rk4", "rk4x2", "rk4x4"])
+@pytest.mark.parametrize("disc", ["euler", "rk4", "rk4x2", "rk4x4", "rk4x16", "adaptive"])
 def test_every_estimator_discretisation_is_offered(disc):
     env = ReAdhesionEnv(scenario="dry", discretisation=disc)
     env.reset(seed=0)

@@ -21,14 +21,17 @@ _spec.loader.exec_module(make_pinned)
 REF = np.load(DATA / "pinned_trajectories.npz")
 RUNS = {
     "env_ekf_dry_to_very_low": lambda: make_pinned.single_env_run("env_ekf_dry_to_very_low",
-                                                                  scenario="dry_to_very_low"),
-    "env_ekf_random5": lambda: make_pinned.single_env_run("env_ekf_random5", scenario="random:5"),
+                                                                  scenario="dry_to_very_low", discretisation="rk4"),
+    "env_ekf_random5": lambda: make_pinned.single_env_run("env_ekf_random5", scenario="random:5",
+                                                          discretisation="rk4"),
     "env_ukf_paper_hist": lambda: make_pinned.single_env_run(
         "env_ukf_paper_hist", steps=120, scenario="random:9", preset="paper", estimator="ukf", history=3,
-        ground_speed_sensor=True, privileged=True),
+        ground_speed_sensor=True, privileged=True, discretisation="rk4"),
     "env_oracle_true_flux": lambda: make_pinned.single_env_run(
         "env_oracle_true_flux", steps=120, scenario="leaves", estimator="oracle", flux_source="true",
-        max_creepage=None),
+        max_creepage=None, discretisation="rk4"),
+    "env_ekf_adaptive_dry_to_very_low": lambda: make_pinned.single_env_run("env_ekf_adaptive_dry_to_very_low",
+                                                                           scenario="dry_to_very_low"),
     "vec3": lambda: make_pinned.vector_env_run("vec3"),
     "simulator": lambda: make_pinned.simulator_run("simulator"),
     "low_speed": lambda: make_pinned.low_speed_run("low_speed"),

@@ -102,7 +102,7 @@ BAD_KWARGS = [
     ({"ts": -1e-3}, "ts must be in"),
     ({"ts": 1.0}, "ts must be in"),
     ({"ts": float("nan")}, "ts must be a finite number"),
-    ({"discretisation": "rk45"}, "discretisation must be one of ('euler', 'rk4', 'rk4x2', 'rk4x4')"),
+    ({"discretisation": "rk45"}, "discretisation must be one of ('euler', 'rk4', 'rk4x2', 'rk4x4', 'rk4x16', "),
     ({"x0": np.zeros(5)}, "x0 must have shape"),
     ({"x0": np.full(6, np.inf)}, "x0 must be finite"),
     ({"P0": -np.eye(6)}, "P0 must be positive definite"),

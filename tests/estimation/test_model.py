@@ -7,6 +7,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from railgym.estimation.model import (
+    ADAPTIVE_MAX_ANGLE,
+    ADAPTIVE_MAX_SUBSTEPS,
+    DISCRETISATIONS,
     continuous_jacobian,
     continuous_rhs,
     motor_block,
@@ -26,7 +29,7 @@ def _states(n, seed=3):
     return base + spread * rng.uniform(-1.0, 1.0, size=(n, 6))
 
 
-@pytest.mark.parametrize("disc", ["rk4", "euler", "rk4x2"])
+@pytest.mark.parametrize("disc", ["rk4", "euler", "rk4x2", "adaptive"])
 def test_discrete_jacobian_matches_central_differences(disc):
     m = motor_block()
     for x in _states(5):
@@ -107,3 +110,28 @@ def test_rk4_step_is_fourth_order_against_a_tight_ode_solution():
     order = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all(order > 4.5), (errs, order)
     assert rel[1] < 1e-4, rel
+
+
+@pytest.mark.parametrize("omega", [0.0, 30.0, 99.0, 101.0, -250.0, 1.0e4, np.inf, np.nan])
+def test_adaptive_takes_the_fewest_substeps_within_the_angle_bound(omega):
+    """"adaptive" (code -1) equals k RK4 substeps bit for bit, k the fewest that turn n_p |omega| T_s / k <=
+    0.3 rad, at least 1 and at most 16 (a non-finite speed takes 16)."""
+    m = motor_block()
+    n_p = MotorParams.paper().n_p
+    x = np.array([20.0, -10.0, 0.8, -0.3, omega, 40.0])
+    assert ADAPTIVE_MAX_ANGLE == 0.3 and ADAPTIVE_MAX_SUBSTEPS == 16
+    angle = n_p * abs(omega) * TS
+    k = 16 if not np.isfinite(angle) else int(min(16, max(1, np.ceil(angle / 0.3))))
+    np.testing.assert_array_equal(_kernel_step(x, m, DISCRETISATIONS["adaptive"]), _kernel_step(x, m, k))
+    if np.isfinite(omega):
+        assert transition(x, U, m, TS, "adaptive").tolist() == _kernel_step(x, m, k).tolist()
+        if k > 1:  # one substep fewer would turn more than the bound
+            assert angle / (k - 1) > 0.3
+
+
+def _kernel_step(x, m, code):
+    from railgym.estimation.model import MODEL_WORK_ROWS, model_step_kernel
+
+    out, work = np.empty(6), np.zeros((MODEL_WORK_ROWS, 6))
+    model_step_kernel(np.asarray(x, float), U[0], U[1], m, TS, code, out, work)
+    return out
