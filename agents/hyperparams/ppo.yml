@@ -53,3 +53,22 @@ railgym/ReAdhesion-v0:residual: &ppo
 railgym/ReAdhesion-v0:plain:
   <<: *ppo
   residual: null
+
+# scratch: no base controller; the network's output is the change of the log torque per step (the
+# "log_rate" action design: the torque starts each episode at T_max / 1000 and can double or halve per
+# step, so holding the torque is the zero action and every rail's feasible torque is reachable).
+railgym/ReAdhesion-v0:scratch:
+  <<: *ppo
+  env_kwargs:
+    preset: traction
+    scenario: random
+    history: 4
+    action: log_rate
+    reward:
+      past_peak: 2.5
+      creep: 2.0
+      # The rate action's exploration noise would cost 0.5 x (a_k - a_k-1)^2 per step at the default.
+      torque_rate: 0.1
+  n_timesteps: !!float 2e6
+  learning_rate: lin_3e-4
+  residual: null

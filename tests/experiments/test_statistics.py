@@ -12,6 +12,8 @@ from railgym.experiments.statistics import (
     iqm,
     paired_comparison,
     probability_of_improvement,
+    runs_bootstrap_ci,
+    runs_summary,
 )
 
 
@@ -107,3 +109,50 @@ def test_a_stratum_of_one_value_is_kept_in_every_resample():
     assert ci.estimate == pytest.approx(4.0)
     assert (1.0 + 10.0) / 4 + 2.0 <= ci.low + 1e-12 or ci.low >= (3 * 1.0 + 10.0) / 4 - 1e-12
     assert ci.high <= (3 * 3.0 + 10.0) / 4 + 1e-12
+
+
+def test_runs_bootstrap_covers_the_true_mean_and_counts_the_seed_spread():
+    # Five runs x 40 episodes: score = run effect (sd 0.02) + episode effect (sd 0.05) + noise (0.01).
+    # The true mean is 0.8; a 95 % interval must cover it in about 95 % of independent experiments.
+    rng = np.random.default_rng(11)
+    covered, widths, widths_no_seed = 0, [], []
+    for _ in range(120):
+        runs = rng.normal(0.0, 0.02, size=(5, 1))
+        eps = rng.normal(0.0, 0.05, size=(1, 40))
+        x = 0.8 + runs + eps + rng.normal(0.0, 0.01, size=(5, 40))
+        ci = runs_bootstrap_ci(x, "mean", n_resamples=300, seed=1)
+        covered += ci.low <= 0.8 <= ci.high
+        widths.append(ci.high - ci.low)
+        same = runs_bootstrap_ci(x - runs, "mean", n_resamples=300, seed=1)  # the seed effect removed
+        widths_no_seed.append(same.high - same.low)
+    # Binomial(120, 0.95) lies in 109-118 with 95 % probability; a percentile bootstrap over only 5 runs
+    # is a little narrow (measured: 108 of 120), so allow down to 100. Redrawing the runs per episode
+    # (rliable's per-task scheme) covered 94 of 120 on the same data.
+    assert 100 <= covered <= 120
+    assert np.mean(widths) > 1.2 * np.mean(widths_no_seed)
+
+
+def test_runs_bootstrap_degenerate_and_bad_input():
+    ci = runs_bootstrap_ci(np.full((3, 4), 0.7), "iqm")
+    assert (ci.estimate, ci.low, ci.high) == (0.7, 0.7, 0.7)
+    with pytest.raises(ValueError, match="runs, episodes"):
+        runs_bootstrap_ci(np.zeros(5))
+    with pytest.raises(ValueError, match="statistic"):
+        runs_bootstrap_ci(np.zeros((2, 2)), "median")
+
+
+def test_runs_summary_paired_difference_known_answer():
+    rng = np.random.default_rng(2)
+    ref = rng.normal(0.85, 0.05, 60)
+    x = ref[None, :] + np.array([[0.02], [0.03], [0.04]]) + rng.normal(0.0, 0.002, size=(3, 60))
+    s = runs_summary(x, ref, seed=0)
+    assert s["n_runs"] == 3 and s["n_episodes"] == 60
+    assert s["diff_mean"] == pytest.approx(np.mean(x - ref))
+    assert s["run_diff_means"] == pytest.approx([0.02, 0.03, 0.04], abs=0.002)
+    assert 0.0 < s["diff_ci_low"] < 0.03 < s["diff_ci_high"] < 0.05
+    assert s["probability_of_improvement"] == 1.0
+    assert s["mean"] == pytest.approx(x.mean()) and s["iqm_ci_low"] <= s["iqm"] <= s["iqm_ci_high"]
+    lower = runs_summary(x, ref + 1.0, higher_is_better=False)  # lower is better: every pair improves
+    assert lower["probability_of_improvement"] == 1.0
+    with pytest.raises(ValueError, match="one score per episode"):
+        runs_summary(x, ref[:10])
