@@ -15,7 +15,9 @@ use the (clipped) action in the design's own units.
 nameplate envelope, ``omega_hat`` the estimated motor speed at the step's start (what a drive knows);
 ``a = 1/3`` delivers the demand, ``a = 1`` asks for 1.5 times it (the drive's limits still apply). All
 bounds are [-1, 1], the normalised range RL libraries expect. With ``"log_rate"`` the torque starts each
-episode at ``T_min``. The designs other than ``"torque"`` command traction only (T > 0) except
+episode at ``T_start = 0.025 T_max`` (90 N m on ``traction``: below the very-low-rail peak at any speed,
+where the sensorless PI's start ramp begins too); from ``T_min`` an agent would need ten doublings before
+it delivers anything. The designs other than ``"torque"`` command traction only (T > 0) except
 ``demand_fraction`` at ``a = -1`` (no torque). :func:`torque_from_action` and :func:`action_from_torque` are
 the mapping and its inverse (for analysis and for wrapping controllers that output torques).
 """
@@ -35,11 +37,17 @@ ACTION_BOUNDS = {"torque": (-1.0, 1.0), "demand_fraction": (-1.0, 1.0), "log_tor
 DEMAND_FRACTION_MAX = 1.5  # the demand fraction at a = 1
 LOG_TORQUE_DECADES = 3.0  # T_min = T_max / 10**3
 LOG_RATE_STEP = math.log(2.0)  # the largest change of ln T per step (a = +-1)
+LOG_RATE_START = 0.025  # the log_rate torque at the start of each episode (fraction of T_max)
 
 
 def torque_floor(t_max: float) -> float:
     """``T_min`` of the log designs [N m]."""
     return t_max / 10.0**LOG_TORQUE_DECADES
+
+
+def log_rate_start(t_max: float) -> float:
+    """``ln T_start``: the ``log_rate`` design's log torque at the start of an episode."""
+    return math.log(LOG_RATE_START * t_max)
 
 
 @nb.njit(cache=True)
@@ -64,7 +72,7 @@ def torque_from_action(design: str, a, t_max: float, t_demand=0.0, log_prev=None
     lo, hi = ACTION_BOUNDS[design]
     a = np.clip(np.asarray(a, dtype=float), lo, hi)
     t_demand = np.broadcast_to(np.asarray(t_demand, dtype=float), a.shape)
-    prev = np.broadcast_to(np.log(torque_floor(t_max)) if log_prev is None else np.asarray(log_prev, float), a.shape)
+    prev = np.broadcast_to(log_rate_start(t_max) if log_prev is None else np.asarray(log_prev, float), a.shape)
     out = np.empty(a.shape)
     for idx in np.ndindex(a.shape):
         out[idx] = action_torque_kernel(code, float(a[idx]), float(t_max), torque_floor(t_max), float(t_demand[idx]),
@@ -89,9 +97,9 @@ def action_from_torque(design: str, torque, t_max: float, t_demand=0.0, log_prev
         if design == "log_torque":
             a = 2.0 * (lt - math.log(t_min)) / (math.log(t_max) - math.log(t_min)) - 1.0
         else:
-            prev = math.log(t_min) if log_prev is None else np.asarray(log_prev, dtype=float)
+            prev = log_rate_start(t_max) if log_prev is None else np.asarray(log_prev, dtype=float)
             a = (lt - prev) / LOG_RATE_STEP
     return np.clip(a, lo, hi)
 
 
-__all__ = ["ACTION_BOUNDS", "ACTION_DESIGNS", "action_from_torque", "action_torque_kernel", "torque_from_action"]
+__all__ = ["ACTION_BOUNDS", "ACTION_DESIGNS", "action_from_torque", "action_torque_kernel", "log_rate_start", "torque_from_action"]

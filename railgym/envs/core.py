@@ -26,7 +26,7 @@ from railgym._validation import (
 )
 from railgym.envs import pipeline as pl
 from railgym.envs import task as tk
-from railgym.envs.actions import ACTION_BOUNDS, ACTION_DESIGNS, torque_floor
+from railgym.envs.actions import ACTION_BOUNDS, ACTION_DESIGNS, log_rate_start, torque_floor
 from railgym.envs.reward import TERM_NAMES, RewardWeights, weight_vector
 from railgym.envs.task import OBS_CLIP, V_SCALE  # noqa: F401  (re-exported)
 from railgym.estimation.health import MS_NIS_WINDOW, new_monitor, preset_limits
@@ -368,7 +368,7 @@ class EnvCore:
         self.scenarios[i] = scen
         self.durations[i] = scen.duration
         self.clip_count[i] = 0
-        self.tstate.log_torque[i] = np.log(self.task.t_min)
+        self.tstate.log_torque[i] = log_rate_start(self.task.t_max)
         # Fill the outputs and history as if a zero-length step had been taken.
         self.out[i] = 0.0
         self.out[i, pl.Q_W_HAT] = self.xh[i, 4]

@@ -50,7 +50,7 @@ def test_env_maps_and_counts_clips(design):
     assert tuple(env.action_space.low) == (lo,) and tuple(env.action_space.high) == (hi,)
     env.reset(seed=0)
     prev_w = env.core.xh[0, 4]
-    log_prev = math.log(T_MAX / 1000.0)
+    log_prev = math.log(0.025 * T_MAX)  # log_rate's start torque
     mid = 0.5 * (lo + hi)
     for k, a in enumerate([mid, hi + 1.0, lo - 1.0, mid]):
         _, _, _, _, info = env.step(np.array([a], dtype=np.float32))
@@ -64,12 +64,17 @@ def test_env_maps_and_counts_clips(design):
     assert info["action_clip_count"] == 2
 
 
-def test_log_rate_doubles_from_the_floor():
+def test_log_rate_starts_at_its_start_torque_and_doubles():
     env = ReAdhesionEnv(scenario="dry", action="log_rate")
-    env.reset(seed=0)
-    torques = [env.step(np.array([1.0], dtype=np.float32))[4]["torque_cmd_nm"] for _ in range(12)]
-    np.testing.assert_allclose(torques[:9], T_MAX / 1000.0 * 2.0 ** np.arange(1, 10), rtol=1e-12)
-    assert torques[-1] == pytest.approx(T_MAX)
+    for seed in (0, 1):  # every episode starts from T_start = 0.025 T_max
+        env.reset(seed=seed)
+        torques = [env.step(np.array([1.0], dtype=np.float32))[4]["torque_cmd_nm"] for _ in range(8)]
+        np.testing.assert_allclose(torques[:5], 0.025 * T_MAX * 2.0 ** np.arange(1, 6), rtol=1e-12)
+        assert torques[-1] == pytest.approx(T_MAX)
+    env.reset(seed=2)
+    torques = [env.step(np.array([-1.0], dtype=np.float32))[4]["torque_cmd_nm"] for _ in range(12)]
+    np.testing.assert_allclose(torques[:4], 0.025 * T_MAX * 0.5 ** np.arange(1, 5), rtol=1e-12)
+    assert torques[-1] == pytest.approx(T_MAX / 1000.0)  # held at T_min
 
 
 @pytest.mark.parametrize("design", ACTION_DESIGNS[1:])
