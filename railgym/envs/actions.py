@@ -102,4 +102,5 @@ def action_from_torque(design: str, torque, t_max: float, t_demand=0.0, log_prev
     return np.clip(a, lo, hi)
 
 
-__all__ = ["ACTION_BOUNDS", "ACTION_DESIGNS", "action_from_torque", "action_torque_kernel", "log_rate_start", "torque_from_action"]
+__all__ = ["ACTION_BOUNDS", "ACTION_DESIGNS", "action_from_torque", "action_torque_kernel", "log_rate_start",
+           "torque_from_action"]
