@@ -6,7 +6,8 @@
 | creep_pi | PI on the creepage, fixed creep target | ``ground_speed_sensor=True`` |
 | sensorless_pi | re-adhesion PI on the estimator's outputs only | - |
 | pattern | torque cut and re-application on slip detection | - |
-| rl | the shipped policy (agents/policies/readhesion.*) | those in its .json |
+| rl_residual | the shipped residual policy: PPO supervising the sensorless PI (agents/policies/rl_residual.*) | those in its .json |
+| rl_scratch | the shipped from-scratch policy: PPO on the log-rate torque action (agents/policies/rl_scratch.*) | those in its .json |
 | adaptive_creep | creep PI whose target seeks the adhesion peak (ground-speed sensor) | ``ground_speed_sensor=True`` |
 | oracle_ceiling | privileged: creep PI on the true creepage, target a fraction of the true peak | ``privileged=True`` |
 
@@ -49,7 +50,10 @@ CONTROLLERS: dict[str, ControllerSpec] = {
                                     "re-adhesion PI on the EKF's outputs only"),
     "pattern": ControllerSpec("pattern", "agents.pattern", "PatternReadhesion", {},
                               "torque cut and re-application on slip detection"),
-    "rl": ControllerSpec("rl", "agents.rl", "SB3Policy", {}, "the shipped RL policy (agents/policies/)"),
+    "rl_residual": ControllerSpec("rl_residual", "agents.rl", "SB3Policy", {},
+                                  "the shipped residual RL policy: PPO supervising the sensorless PI"),
+    "rl_scratch": ControllerSpec("rl_scratch", "agents.rl", "SB3Policy", {},
+                                 "the shipped from-scratch RL policy: PPO on the log-rate torque action"),
     "adaptive_creep": ControllerSpec("adaptive_creep", "agents.adaptive_creep", "AdaptiveCreep",
                                      {"ground_speed_sensor": True},
                                      "creep PI whose target seeks the adhesion peak (ground-speed sensor)"),
@@ -58,7 +62,14 @@ CONTROLLERS: dict[str, ControllerSpec] = {
 }
 INFORMATION = ("sensorless", "ground_speed", "privileged")
 
-SHIPPED_POLICY = POLICY_DIR / "readhesion"  # readhesion.zip, readhesion_vecnormalize.pkl, readhesion.json
+# The shipped policies: <name>.zip, <name>_vecnormalize.pkl, <name>.json in agents/policies/.
+SHIPPED_POLICIES = {name: POLICY_DIR / name for name in ("rl_residual", "rl_scratch")}
+SHIPPED_POLICY = SHIPPED_POLICIES["rl_residual"]  # the default policy of make_controller(..., policy=...)
+
+
+def is_policy(name: str) -> bool:
+    """Whether registry controller ``name`` is a shipped SB3 policy."""
+    return name in SHIPPED_POLICIES
 
 
 def policy_files(prefix: Path) -> tuple[Path, Path, Path]:
@@ -75,7 +86,7 @@ def policy_files(prefix: Path) -> tuple[Path, Path, Path]:
 def policy_meta(prefix: Path | None = None) -> dict:
     _, _, meta = policy_files(prefix or SHIPPED_POLICY)
     if not meta.is_file():
-        raise ValueError(f"controller 'rl': no policy description at {meta}; train one with train.py (README)")
+        raise ValueError(f"policy: no policy description at {meta}; train one with train.py (README)")
     return json.loads(meta.read_text())
 
 
@@ -84,9 +95,10 @@ def controller_names() -> tuple[str, ...]:
 
 
 def env_kwargs_for(name: str, policy: Path | None = None) -> dict:
-    """The env options controller ``name`` needs (for ``rl``: those it was trained with)."""
-    if name == "rl":
-        kw = dict(policy_meta(policy).get("env_kwargs", {}))
+    """The env options controller ``name`` needs (for a policy: those it was trained with; ``policy``
+    overrides the shipped policy's files)."""
+    if is_policy(name):
+        kw = dict(policy_meta(policy or SHIPPED_POLICIES[name]).get("env_kwargs", {}))
         return {k: v for k, v in kw.items() if k not in ("scenario", "preset")}
     return dict(_spec(name).env_kwargs)
 
@@ -100,22 +112,24 @@ def _spec(name: str) -> ControllerSpec:
 def make_controller(name: str, env, policy: Path | None = None):
     """Build controller ``name`` for ``env`` (its constants are read at construction).
 
-    ``policy``: for ``rl``, the prefix of a saved policy (default: the shipped one, agents/policies/).
+    ``policy``: for a policy entry (``rl_residual``, ``rl_scratch``), the prefix or run folder of a saved
+    policy to load instead of the shipped one (agents/policies/).
     """
     spec = _spec(name)
-    if name == "rl":
+    if is_policy(name):
         from agents.rl import SB3Policy
 
-        model, vn, _ = policy_files(policy or SHIPPED_POLICY)
-        meta = policy_meta(policy)
+        prefix = policy or SHIPPED_POLICIES[name]
+        model, vn, _ = policy_files(prefix)
+        meta = policy_meta(prefix)
         if not model.is_file():
-            raise ValueError(f"controller 'rl': no policy at {model}; train one with train.py (see README)")
-        pol = SB3Policy.load(model, vn if vn.is_file() else None, algo=meta["algo"], name="rl")
+            raise ValueError(f"controller {name!r}: no policy at {model}; train one with train.py (see README)")
+        pol = SB3Policy.load(model, vn if vn.is_file() else None, algo=meta["algo"], name=name)
         if meta.get("residual"):
             from agents.residual import ResidualPolicy, ResidualSpec
 
             spec = ResidualSpec.from_dict(meta["residual"])
-            return ResidualPolicy(make_controller(spec.base, env), pol, spec, name="rl")
+            return ResidualPolicy(make_controller(spec.base, env), pol, spec, name=name)
         return pol
     cls = getattr(importlib.import_module(spec.module), spec.cls)
     return cls.from_env(env) if hasattr(cls, "from_env") else cls()
@@ -192,10 +206,10 @@ class ControllerFactory:
 
 
 def factory(name: str, label: str | None = None) -> ControllerFactory:
-    """The factory of registry controller ``name`` (``rl``: the shipped policy)."""
+    """The factory of registry controller ``name`` (a policy entry: the shipped policy's files)."""
     _spec(name)
-    if name == "rl":
-        return policy_factory(SHIPPED_POLICY, label=label or "rl")
+    if is_policy(name):
+        return policy_factory(SHIPPED_POLICIES[name], label=label or name)
     kw = env_kwargs_for(name)
     return ControllerFactory(label or name, kw, information_of(kw), name=name)
 

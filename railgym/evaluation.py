@@ -25,7 +25,8 @@ Metrics of one episode (:func:`episode_metrics`), from the per-step ``info`` tru
 
 ``F_demand`` is the demanded traction the drive can deliver: the driver's demand capped by the drive's
 steady-state torque capability at the vehicle's speed (``railgym.physics.capability``), so that 1 is
-reachable at every speed (above base speed the voltage, not ``P_max / omega``, limits the torque).
+reachable at every speed (above base speed the voltage, not ``P_max / omega``, limits the torque). The
+utilisation is NaN when less than ``MIN_ACHIEVABLE_NS`` (1e-6 N s) was achievable over the episode.
 
 An adhesion drop is a fall of the peak force by at least 20 % within 0.5 s; the axle has recovered when
 the creepage is back left of the peak and F_mean >= 0.9 F_target for 0.2 s. An unrecovered drop counts
@@ -49,6 +50,7 @@ DROP_FRACTION = 0.2
 DROP_WINDOW_S = 0.5
 RECOVERED_HOLD_S = 0.2
 RECOVERED_FORCE_FRACTION = 0.9
+MIN_ACHIEVABLE_NS = 1e-6  # [N s] below this achievable impulse the utilisation is undefined (NaN)
 
 
 @dataclass
@@ -125,7 +127,7 @@ def episode_metrics(tr: dict[str, np.ndarray], dt: float, terminated: bool = Fal
     f_achievable = np.minimum(tr["demand_force_n"], tr["peak_force_mean_n"])
     f_target = tr["target_force_n"]
     denom = np.sum(np.maximum(f_achievable, 0.0)) * dt
-    utilisation = float(np.sum(f_mean) * dt / denom) if denom > 0 else float("nan")
+    utilisation = float(np.sum(f_mean) * dt / denom) if denom >= MIN_ACHIEVABLE_NS else float("nan")
     past = float(np.sum(tr["time_past_peak_s"]) / (n * dt)) if n else 0.0
     # Recovery after adhesion drops.
     hold = max(1, int(round(RECOVERED_HOLD_S / dt)))

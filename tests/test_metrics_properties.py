@@ -20,7 +20,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from railgym.evaluation import TRACE_KEYS, episode_metrics
+from railgym.evaluation import MIN_ACHIEVABLE_NS, TRACE_KEYS, episode_metrics
 
 val = st.floats(min_value=-1e5, max_value=1e5, allow_nan=False)
 posv = st.floats(min_value=1e-3, max_value=1e5, allow_nan=False)
@@ -44,7 +44,7 @@ def test_constant_trajectory_has_the_closed_form_metrics(n, dt, f_mean, f_demand
     tr["time_s"] = (np.arange(n) + 1) * dt
     m = episode_metrics(tr, dt, terminated)
     ach = max(min(f_demand, f_peak), 0.0)
-    if ach > 0:
+    if np.sum(np.full(n, ach)) * dt >= MIN_ACHIEVABLE_NS:
         assert math.isclose(m["utilisation"], f_mean / ach, rel_tol=1e-9, abs_tol=1e-12)
     else:
         assert math.isnan(m["utilisation"])

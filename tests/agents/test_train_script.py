@@ -93,8 +93,8 @@ def test_plain_recipe_trains_without_a_base_and_the_policy_loads(tmp_path):
 
     meta = json.loads((run_dir / "policy.json").read_text())
     assert meta["algo"] == "ppo" and meta["residual"] is None
-    env = ReAdhesionEnv(scenario="dry", **env_kwargs_for("rl", run_dir))
-    pol = make_controller("rl", env, policy=run_dir)
+    env = ReAdhesionEnv(scenario="dry", **env_kwargs_for("rl_residual", run_dir))
+    pol = make_controller("rl_residual", env, policy=run_dir)
     assert isinstance(pol, SB3Policy)
     ep = run_episode(pol, env, seed=0, max_steps=50)
     assert ep.trace["torque_cmd_nm"].size == 50
