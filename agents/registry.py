@@ -6,8 +6,8 @@
 | creep_pi | PI on the creepage, fixed creep target | ``ground_speed_sensor=True`` |
 | sensorless_pi | re-adhesion PI on the estimator's outputs only | - |
 | pattern | torque cut and re-application on slip detection | - |
-| rl_residual | the shipped residual policy: PPO supervising the sensorless PI (agents/policies/rl_residual.*) | those in its .json |
-| rl_scratch | the shipped from-scratch policy: PPO on the log-rate torque action (agents/policies/rl_scratch.*) | those in its .json |
+| rl_residual | shipped policy: PPO supervising the sensorless PI (agents/policies/rl_residual.*) | its .json |
+| rl_scratch | shipped policy: PPO on the log-rate torque action (agents/policies/rl_scratch.*) | its .json |
 | adaptive_creep | creep PI whose target seeks the adhesion peak (ground-speed sensor) | ``ground_speed_sensor=True`` |
 | oracle_ceiling | privileged: creep PI on the true creepage, target a fraction of the true peak | ``privileged=True`` |
 
