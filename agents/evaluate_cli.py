@@ -141,7 +141,7 @@ def _factories(ap, args):
     factories = []
     for n in chosen:
         if n in extra_labels:
-            continue  # e.g. --policy replaces the shipped rl
+            continue  # e.g. --policy ... --label rl_residual replaces the shipped rl_residual
         try:
             factories.append(registry.factory(n))
         except (ValueError, OSError) as exc:

@@ -61,6 +61,9 @@ CONTROLLERS: dict[str, ControllerSpec] = {
                                      "privileged ceiling: creep PI on the true creepage and peak"),
 }
 INFORMATION = ("sensorless", "ground_speed", "privileged")
+# Env options of a policy's training that the benchmark sets itself (its scenarios, preset and no early
+# termination): a policy is evaluated without them.
+TRAINING_ONLY = ("scenario", "preset", "max_creepage")
 
 # The shipped policies: <name>.zip, <name>_vecnormalize.pkl, <name>.json in agents/policies/.
 SHIPPED_POLICIES = {name: POLICY_DIR / name for name in ("rl_residual", "rl_scratch")}
@@ -99,7 +102,7 @@ def env_kwargs_for(name: str, policy: Path | None = None) -> dict:
     overrides the shipped policy's files)."""
     if is_policy(name):
         kw = dict(policy_meta(policy or SHIPPED_POLICIES[name]).get("env_kwargs", {}))
-        return {k: v for k, v in kw.items() if k not in ("scenario", "preset")}
+        return {k: v for k, v in kw.items() if k not in TRAINING_ONLY}
     return dict(_spec(name).env_kwargs)
 
 
@@ -253,7 +256,7 @@ def policy_factory(path, algo: str | None = None, label: str = "rl") -> Controll
         raise ValueError(f"policy {str(path)!r} has no description json: give its algorithm (one of {ALGO_NAMES})")
     if algo not in ALGO_NAMES:
         raise ValueError(f"policy {str(path)!r}: algo must be one of {ALGO_NAMES}, got {algo!r}")
-    kw = {k: v for k, v in dict(meta.get("env_kwargs", {})).items() if k not in ("scenario", "preset")}
+    kw = {k: v for k, v in dict(meta.get("env_kwargs", {})).items() if k not in TRAINING_ONLY}
     bundle = PolicyBundle(algo, model.read_bytes(), vn.read_bytes() if vn is not None else None,
                           meta.get("residual"), str(model))
     return ControllerFactory(label, kw, information_of(kw), policy=bundle)
