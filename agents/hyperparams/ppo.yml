@@ -64,9 +64,6 @@ railgym/ReAdhesion-v0:scratch:
     scenario: random
     history: 4
     action: log_rate
-    # Training episodes end in a runaway (creepage above 0.3, beyond every rail's peak): a slip then costs
-    # the rest of the episode's traction, not only the per-step penalties (the benchmark never terminates).
-    max_creepage: 0.3
     reward:
       past_peak: 2.5
       creep: 2.0
