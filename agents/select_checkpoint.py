@@ -10,7 +10,8 @@ the benchmark (railgym.experiments.benchmark: traction, EKF, 10 ms, no early ter
 ``random:100000 .. 100000 + n - 1`` (default n = 24): scenarios of the *training* distribution, never the
 held-out ``random:N < 100000`` that the benchmark reports. The reference controller (default
 ``sensorless_pi``, the policy's residual base) runs on the same scenarios. The chosen checkpoint is the one
-with the highest mean utilisation among those whose mean time past the peak is at most the reference's;
+with the highest mean utilisation among those whose mean time past the peak is at most the reference's
+(or ``--past-peak-limit``);
 when none qualifies, the one with the highest ``utilisation - penalty x past-peak fraction``. The choice,
 every score and the reference are written to ``<out>.json`` (``selection``) next to the exported
 ``<out>.zip`` and ``<out>_vecnormalize.pkl``.
@@ -73,7 +74,12 @@ def main(argv=None) -> int:
     ap.add_argument("--n-scenarios", type=int, default=24, help="validation scenarios random:100000..")
     ap.add_argument("--reference", default="sensorless_pi")
     ap.add_argument("--penalty", type=float, default=2.0)
+    ap.add_argument("--past-peak-limit", type=float, default=None, metavar="FRACTION",
+                    help="qualify the checkpoints with at most this fraction of the time past the peak "
+                         "(default: the reference's)")
     args = ap.parse_args(argv)
+    if args.past_peak_limit is not None and not 0.0 <= args.past_peak_limit <= 1.0:
+        ap.error(f"--past-peak-limit must be in [0, 1], got {args.past_peak_limit}")
     if args.n_scenarios < 1:
         ap.error(f"--n-scenarios must be >= 1, got {args.n_scenarios}")
     if not (args.run / "config.yml").is_file():
@@ -109,9 +115,12 @@ def main(argv=None) -> int:
             scores[steps] = _scores(recs)
             print(f"{steps}: utilisation {scores[steps][0]:.4f}, past the peak {100 * scores[steps][1]:.2f} %",
                   flush=True)
-    ok = [s for s, (u, p) in scores.items() if p <= ref_p]
+    limit = ref_p if args.past_peak_limit is None else args.past_peak_limit
+    ok = [s for s, (u, p) in scores.items() if p <= limit]
     if ok:
-        best, rule = max(ok, key=lambda s: scores[s][0]), "highest utilisation with no more time past the peak"
+        best = max(ok, key=lambda s: scores[s][0])
+        rule = ("highest utilisation with no more time past the peak" if args.past_peak_limit is None else
+                f"highest utilisation with at most {100 * limit:g} % of the time past the peak")
     else:
         best = max(scores, key=lambda s: scores[s][0] - args.penalty * scores[s][1])
         rule = f"none has no more time past the peak: highest utilisation - {args.penalty} x past-peak fraction"
