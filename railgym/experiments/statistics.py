@@ -70,6 +70,15 @@ def _iqm(x, axis=-1):
 STATISTICS = {"mean": _mean, "iqm": _iqm}
 
 
+def _check_bootstrap(statistic: str, confidence: float, n_resamples: int) -> None:
+    if statistic not in STATISTICS:
+        raise ValueError(f"statistic must be one of {tuple(STATISTICS)}, got {statistic!r}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    if int(n_resamples) < 1:
+        raise ValueError(f"n_resamples must be >= 1, got {n_resamples!r}")
+
+
 def bootstrap_ci(x, strata=None, statistic: str = "mean", confidence: float = CONFIDENCE,
                  n_resamples: int = N_RESAMPLES, seed: int = 0) -> Interval:
     """Stratified bootstrap confidence interval of ``statistic`` ("mean" or "iqm") of ``x``.
@@ -78,12 +87,7 @@ def bootstrap_ci(x, strata=None, statistic: str = "mean", confidence: float = CO
     their stratum and the statistic is taken over the pooled resample (percentile interval).
     With a single value (or none) the interval is that value (or NaN).
     """
-    if statistic not in STATISTICS:
-        raise ValueError(f"statistic must be one of {tuple(STATISTICS)}, got {statistic!r}")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
-    if int(n_resamples) < 1:
-        raise ValueError(f"n_resamples must be >= 1, got {n_resamples!r}")
+    _check_bootstrap(statistic, confidence, n_resamples)
     x, groups = _check(x, strata)
     fn = STATISTICS[statistic]
     if x.size == 0:
@@ -178,12 +182,7 @@ def runs_bootstrap_ci(scores, statistic: str = "iqm", confidence: float = CONFID
     episodes: on synthetic data with a seed effect its 95 % interval covered the true mean 78 % of the
     time.)
     """
-    if statistic not in STATISTICS:
-        raise ValueError(f"statistic must be one of {tuple(STATISTICS)}, got {statistic!r}")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
-    if int(n_resamples) < 1:
-        raise ValueError(f"n_resamples must be >= 1, got {n_resamples!r}")
+    _check_bootstrap(statistic, confidence, n_resamples)
     x = _runs_matrix(scores)
     fn = STATISTICS[statistic]
     est = float(fn(x.reshape(-1)))
