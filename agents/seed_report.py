@@ -5,8 +5,8 @@
     python -m agents.seed_report out/seeds                      # groups every "<config>_s<seed>" label
     python -m agents.seed_report out/seeds --reference sensorless_pi --group held_out
 
-Controllers labelled ``<config>_s<seed>`` are the runs (training seeds) of configuration ``<config>``; the
-other controllers are reported as they are (one run). For each configuration and metric the report gives
+Controllers labelled ``<config>_s<seed>`` are the runs (training seeds) of configuration ``<config>_s*``;
+the other controllers are reported as they are (one run). For each configuration and metric the report gives
 the mean and the interquartile mean over every run x episode score, each with a 95 % bootstrap interval
 that resamples episodes and, per episode, runs (:func:`railgym.experiments.statistics.runs_summary`),
 each run's own mean, and the paired difference from the reference controller on the same episodes
@@ -34,11 +34,13 @@ METRICS = {"utilisation": True, "time_past_peak_frac": False}  # metric -> highe
 
 
 def group_runs(labels) -> dict[str, list[str]]:
-    """Configuration name -> its run labels (sorted by seed); a label without ``_s<seed>`` is its own."""
+    """Configuration -> its run labels (sorted by seed): the labels ``<config>_s<seed>`` form the
+    configuration ``<config>_s*``; any other label is its own (so a shipped ``rl_residual`` beside its
+    seeds ``rl_residual_s0 ...`` stays apart from them)."""
     configs: dict[str, list[tuple[int, str]]] = {}
     for label in labels:
         m = RUN_LABEL.match(label)
-        key, seed = (m["config"], int(m["seed"])) if m else (label, 0)
+        key, seed = (m["config"] + "_s*", int(m["seed"])) if m else (label, 0)
         configs.setdefault(key, []).append((seed, label))
     return {k: [lab for _, lab in sorted(v)] for k, v in configs.items()}
 

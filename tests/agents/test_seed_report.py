@@ -31,7 +31,9 @@ def _records():
 
 def test_runs_are_grouped_by_their_seed_suffix():
     groups = seed_report.group_runs(["rl_s2", "rl_s0", "sensorless_pi", "x_s1", "rl_s10"])
-    assert groups == {"rl": ["rl_s0", "rl_s2", "rl_s10"], "sensorless_pi": ["sensorless_pi"], "x": ["x_s1"]}
+    assert groups == {"rl_s*": ["rl_s0", "rl_s2", "rl_s10"], "sensorless_pi": ["sensorless_pi"], "x_s*": ["x_s1"]}
+    # A shipped policy labelled like the configuration stays apart from its seeds.
+    assert seed_report.group_runs(["rl", "rl_s0", "rl_s1"]) == {"rl": ["rl"], "rl_s*": ["rl_s0", "rl_s1"]}
 
 
 def test_report_pairs_the_runs_with_the_reference(tmp_path):
@@ -39,7 +41,7 @@ def test_report_pairs_the_runs_with_the_reference(tmp_path):
     assert seed_report.main([str(tmp_path), "--n-resamples", "200"]) == 0
     rep = json.loads((tmp_path / "seeds.json").read_text())
     assert rep["n_episodes"] == 30
-    rl = rep["configurations"]["rl_residual"]
+    rl = rep["configurations"]["rl_residual_s*"]
     assert rl["runs"] == ["rl_residual_s0", "rl_residual_s1", "rl_residual_s2"]
     assert rl["utilisation"]["run_diff_means"] == pytest.approx([0.01, 0.02, 0.03])
     assert rl["utilisation"]["diff_mean"] == pytest.approx(0.02)
@@ -48,7 +50,7 @@ def test_report_pairs_the_runs_with_the_reference(tmp_path):
     assert rl["time_past_peak_frac"]["diff_mean"] == pytest.approx(-0.005)
     assert "diff_mean" not in rep["configurations"]["sensorless_pi"]["utilisation"]
     md = (tmp_path / "seeds.md").read_text()
-    assert "| rl_residual | 3 |" in md and "+0.0200" in md
+    assert "| rl_residual_s* | 3 |" in md and "+0.0200" in md
 
 
 def test_bad_folder_and_reference_are_usage_errors(tmp_path):
