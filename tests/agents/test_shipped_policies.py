@@ -1,0 +1,40 @@
+"""The policies in the registry load, run an episode and describe how they were made."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.registry import SHIPPED_POLICIES, env_kwargs_for, factory, make_controller, policy_files
+from railgym.envs.readhesion import ReAdhesionEnv
+from railgym.evaluation import run_episode
+
+pytest.importorskip("stable_baselines3")
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED_POLICIES))
+def test_shipped_policy_loads_and_runs_an_episode(name):
+    model, vn, meta_path = policy_files(SHIPPED_POLICIES[name])
+    assert model.is_file() and vn.is_file() and meta_path.is_file()
+    meta = json.loads(meta_path.read_text())
+    assert meta["algo"] == "ppo" and meta["selection"]["scenarios"].startswith("random:100000")  # validation only
+    assert meta["trained_with"]["reproduce"]
+    env = ReAdhesionEnv(scenario="paper", max_creepage=None, **env_kwargs_for(name))
+    assert "max_creepage" not in env_kwargs_for(name) and "scenario" not in env_kwargs_for(name)
+    ep = run_episode(make_controller(name, env), env, seed=0, max_steps=300)
+    torque = ep.trace["torque_cmd_nm"]
+    assert torque.shape == (300,) and np.all(np.isfinite(torque))
+    assert np.all(np.abs(torque) <= env.nameplate.torque_limit + 1e-9)
+    # The benchmark's factory builds the same controller: the same actions on the same episode.
+    env2 = ReAdhesionEnv(scenario="paper", max_creepage=None, **factory(name).env_kwargs)
+    ep2 = run_episode(factory(name)(env2), env2, seed=0, max_steps=300)
+    np.testing.assert_array_equal(ep2.trace["torque_cmd_nm"], torque)
+
+
+def test_the_residual_policy_is_a_residual_on_the_pi_and_scratch_has_no_base():
+    res = json.loads(policy_files(SHIPPED_POLICIES["rl_residual"])[2].read_text())
+    scr = json.loads(policy_files(SHIPPED_POLICIES["rl_scratch"])[2].read_text())
+    assert res["residual"]["base"] == "sensorless_pi" and len(res["trained_with"]["seeds_on_validation"]) == 5
+    assert scr["residual"] is None and scr["env_kwargs"]["action"] == "log_rate"
