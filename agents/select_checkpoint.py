@@ -116,14 +116,14 @@ def main(argv=None) -> int:
             print(f"{steps}: utilisation {scores[steps][0]:.4f}, past the peak {100 * scores[steps][1]:.2f} %",
                   flush=True)
     limit = ref_p if args.past_peak_limit is None else args.past_peak_limit
+    within = ("no more time past the peak" if args.past_peak_limit is None else
+              f"at most {100 * limit:g} % of the time past the peak")
     ok = [s for s, (u, p) in scores.items() if p <= limit]
     if ok:
-        best = max(ok, key=lambda s: scores[s][0])
-        rule = ("highest utilisation with no more time past the peak" if args.past_peak_limit is None else
-                f"highest utilisation with at most {100 * limit:g} % of the time past the peak")
+        best, rule = max(ok, key=lambda s: scores[s][0]), f"highest utilisation with {within}"
     else:
         best = max(scores, key=lambda s: scores[s][0] - args.penalty * scores[s][1])
-        rule = f"none has no more time past the peak: highest utilisation - {args.penalty} x past-peak fraction"
+        rule = f"none has {within}: highest utilisation - {args.penalty} x past-peak fraction"
     export(args.run, best, args.out)
     meta = json.loads(args.out.with_suffix(".json").read_text())
     meta["selection"] = {"rule": rule, "scenarios": f"{scenarios[0]} .. {scenarios[-1]}", "seed": 0,
