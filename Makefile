@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	# torch pinned: 2.13.0 is the CPU build available on this machine (an unpinned torch pulls CUDA).
+	# torch pinned to its CPU build (an unpinned torch pulls the multi-GB CUDA build).
 	$(BIN)/pip install -q torch==2.13.0
 	$(BIN)/pip install -q -e ".[rl,dev,docs,distributed,optimize]"
 	touch $(STAMP)

@@ -67,13 +67,14 @@ class AdaptiveCreep:
     env_kwargs = {"ground_speed_sensor": True}
     information = "ground_speed"
 
-    def __init__(self, scales: Scales, *, e_target: float = 0.1, k_e: float = 1.0, rate_up: float = 8.0,
+    def __init__(self, scales: Scales, *, e_target: float = 0.12, k_e: float = 1.0, rate_up: float = 8.0,
                  rate_down: float = 3.0, dither: float = 0.25, f_dither: float = 5.0, tau_f: float = 0.057,
                  x_min: float = 0.2, runaway: float = 1.5, runaway_abs: float = 0.006, brake: float = 0.3,
-                 xi_start: float = 0.012, xi_min: float = 0.006, xi_max: float = 0.4, force: str = "torque_balance",
+                 xi_start: float = 0.015, xi_restart: float = 0.008, xi_min: float = 0.006, xi_max: float = 0.4,
+                 force: str = "ekf",
                  retreat_past: bool = False, kp: float = 0.6, ki: float = 6.0, err_clip: float = 5.0,
                  alpha: float = 0.08, beta: float = 0.002, v_min: float = 1.0, u_min: float = 0.01,
-                 u_start: float = 0.02):
+                 u_start: float = 0.02, drop_detect: float = 0.15, drop_leak: float = 0.5):
         if scales.obs_dim <= GROUND_SPEED:
             raise ValueError("AdaptiveCreep needs the ground-speed sensor: make the env with ground_speed_sensor=True")
         self.s = scales
@@ -85,14 +86,22 @@ class AdaptiveCreep:
         self.basis = np.exp(-1j * self.omega * scales.dt * k)  # per window slot
         self.lag = 1.0 + 1j * self.omega * float(tau_f)
         self.e_target, self.k_e = float(e_target), float(k_e)
+        self.drop_detect, self.drop_leak = float(drop_detect), float(drop_leak) * scales.dt
         self.rate_up, self.rate_down = float(rate_up) * scales.dt, float(rate_down) * scales.dt
         self.dither, self.x_min, self.runaway = float(dither), float(x_min), float(runaway)
         self.runaway_abs = float(runaway_abs)
         self.ln_start, self.ln_min, self.ln_max = np.log(xi_start), np.log(xi_min), np.log(xi_max)
+        self.ln_restart = float(np.log(xi_restart))
         self.kp, self.ki, self.err_clip = float(kp), float(ki), float(err_clip)
         self.alpha, self.beta, self.v_min = float(alpha), float(beta), float(v_min)
         self.u_min, self.u_start = float(u_min), float(u_start)
         self.retreat_past = bool(retreat_past)
+        for name, value in (("xi_start", xi_start), ("xi_restart", xi_restart)):
+            if not xi_min <= value <= xi_max:
+                raise ValueError(f"AdaptiveCreep: {name} must be in [xi_min, xi_max] = [{xi_min}, {xi_max}], got {value!r}")
+        if not 0.0 <= drop_detect <= 2.0:
+            raise ValueError(f"AdaptiveCreep: drop_detect must be in [0, 2] (a fall of ln mu; 0 turns it off), got "
+                             f"{drop_detect!r}")
         if force not in ("ekf", "torque_balance"):
             raise ValueError(f"AdaptiveCreep: force must be 'ekf' or 'torque_balance', got {force!r}")
         self.force = force
@@ -106,7 +115,7 @@ class AdaptiveCreep:
 
     def _init(self, n: int) -> dict[str, np.ndarray]:
         z = np.zeros(n)
-        return {"v": z.copy(), "vdot": z.copy(), "ln_u": np.full(n, np.log(self.u_start)),
+        return {"v": z.copy(), "vdot": z.copy(), "mu_hold": np.full(n, -30.0), "ln_u": np.full(n, np.log(self.u_start)),
                 "ln_xc": np.full(n, self.ln_start), "k": np.zeros(n, dtype=np.int64),
                 "clean": np.zeros(n, dtype=np.int64),
                 "dx": np.zeros((n, self.n_win)), "dm": np.zeros((n, self.n_win)), "lx": z.copy(), "lm": z.copy(),
@@ -151,7 +160,14 @@ class AdaptiveCreep:
             rate = np.where(np.nan_to_num(e) < 0.0, -self.rate_down, rate)
         ln_xc = np.where(valid, ln_xc + rate, ln_xc)
         runaway = (xi > np.maximum(self.runaway * st["target"], st["target"] + self.runaway_abs)) & ~reset
-        ln_xc = np.where(runaway, np.minimum(ln_xc, self.ln_start), ln_xc)
+        ln_xc = np.where(runaway, np.minimum(ln_xc, self.ln_restart), ln_xc)
+        if self.drop_detect > 0.0:  # an adhesion drop: the EKF's mu falls well below its recent peak-hold
+            lmu = np.log(np.maximum(o[:, ADHESION], 1e-4))
+            hold = np.where(reset, lmu, np.maximum(lmu, st["mu_hold"] - self.drop_leak))
+            dropped = (lmu < hold - self.drop_detect) & ~reset
+            ln_xc = np.where(dropped, np.minimum(ln_xc, self.ln_restart), ln_xc)
+            runaway = runaway | dropped
+            st["mu_hold"] = np.where(dropped, lmu, hold)
         clean = np.where(runaway, 0, clean)  # the window restarts after the slip
         ln_xc = np.clip(ln_xc, self.ln_min, self.ln_max)
         phase = self.omega * s.dt * (st["k"] + 1)

@@ -1,9 +1,9 @@
 # PPO hyperparameters, keyed by ``<env id>:<recipe>`` (rl-baselines3-zoo style, one entry per recipe;
 # values are YAML, never eval'd). train.py --recipe chooses the entry (default: the first, ``residual``).
 #
-# residual: the shipped policy (agents/policies/readhesion.*) is this configuration, seed 6, its 700k-step
-# checkpoint chosen by agents/select_checkpoint.py on random:100000-100023. It is a residual on the
-# sensorless PI (agents/residual.py).
+# residual: the shipped rl_residual policy (agents/policies/rl_residual.*) is this configuration, seed 1 of
+# seeds 0-4, its 401,408-step checkpoint chosen by agents/select_checkpoint.py on validation scenarios
+# (its json has the commands). It is a residual on the sensorless PI (agents/residual.py).
 # plain: the same PPO without a base controller (the network's output is the torque command). Over the
 # full +-3.6 kN m action range it explores by slipping the wheel (on very-low rail the usable torque is
 # 4 % of the range): a recipe to start from, not a tuned one.
