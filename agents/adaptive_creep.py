@@ -19,27 +19,34 @@ Law (per env, every control period ``dt``)
    creepage, 0.1 at 0.6, 0.05 at 0.8), which makes it a condition-independent set-point.
 4. **Peak seeking.** ``d ln xi_c / dt = K_E (E - E*) / E*`` limited to ``[-rate_down, rate_up]``, once the
    window holds a whole clean period with a measurable response (``|X|`` at least ``x_min`` of the dither).
-   While the measured creepage runs away beyond ``runaway`` x the target and ``runaway_abs`` above it (an
-   adhesion drop; the absolute margin keeps the creep sensor's noise from triggering it at small targets),
-   the centre falls back to ``xi_start`` at once, the window restarts and the drive brakes with ``brake`` x
-   the estimated adhesion torque until the wheel is back.
-5. **Creep PI** on ``xi*`` (log domain, anti-windup by clamping to the demand), as in :mod:`agents.creep_pi`.
+5. **Slips and adhesion drops.** While the measured creepage runs away beyond ``runaway`` x the target and
+   ``runaway_abs`` above it, or when the EKF's adhesion coefficient falls by more than ``drop_detect`` in
+   ``ln mu`` below its peak-hold (which leaks at ``drop_leak`` per second), the centre falls to
+   ``xi_restart`` at once, the window restarts and the drive brakes with ``brake`` x the estimated adhesion
+   torque until the wheel is back. ``xi_restart`` lies left of the smallest peak creepage of the paper's
+   curves (0.014 on very-low rail at 25 m/s) with the dither's swing, so that the seeker climbs to the new
+   peak from its stable side.
+6. **Creep PI** on ``xi*`` (log domain, anti-windup by clamping to the demand), as in :mod:`agents.creep_pi`.
 
-Choices (tuned only on validation scenarios random:100000-100021 and the named ones; the README's Results
-section has the held-out figures):
+Choices (tuned only on validation scenarios, random:100000-100029 and the named paper, dry_to_very_low,
+leaves, oil, low and dry, then checked on random:100030-100099; the README's Results section has the
+held-out figures; the documentation's tuning notes list every setting measured):
 
-* The force for the elasticity comes from the shaft balance ``T_applied - J_eqv dw/dt`` (``force=
-  "torque_balance"``), not from the EKF's adhesion estimate: the estimate lags by ~57 ms, and at a 5 Hz
-  dither the lag correction (61 deg) biases ``E`` high when its time constant is off, which walks the
-  operating point towards the peak (``force="ekf"``: 0.932 utilisation but 1.6 % of the time past the peak
-  on the tuning set, against 0.908 / 0.7 %).
+* The force for the elasticity is the EKF's adhesion estimate with its 57 ms lag undone at the dither
+  frequency (``force="ekf"``), with ``E*`` = 0.12 (about half the peak creepage, 95 % of the peak force).
+  The shaft balance ``T_applied - J_eqv dw/dt`` (``force="torque_balance"``) is noisier: it needs ``E*``
+  0.08 for the same operating point (0.929 utilisation / 1.0 % past the peak against 0.931 / 0.9 %).
+* ``xi_restart`` 0.008: restarting at the start-up target (0.012-0.015) put the dithered target past the
+  peak on very-low rail at speed (0.81-1.34 of it) until the first clean window; 0.008 cut the time past the
+  peak on random:100000-100029 from 1.3 to 0.9 % (utilisation 0.933 -> 0.931). The drop detector (0.15 in
+  ``ln mu``, a 14 % fall) catches a drop that the creep PI rides on the falling side without a runaway.
 * 5 Hz dither (20 steps per period), amplitude 0.25 in ``ln xi``: 2 Hz tracked too slowly after adhesion
   rises, 10 Hz was too noisy (5 % past the peak); 0.25 against 0.15 cut the time past the peak from 2.0 to
   0.7 % for the same utilisation (the Polach curves are flat near the peak, so the swing costs little).
-* ``E*`` = 0.1 (about 0.6 of the peak creepage, 97 % of the peak force): 0.06-0.08 gained < 1 % of
-  utilisation for 2-9x the time past the peak.
 * ``rate_up`` 8 /s with ``K_E`` 1 /s: the climb to a newly higher peak (after a rise, and at the start)
-  is where a slower seeker loses most; ``runaway`` 1.5 x the target and 0.006 above it, with a 0.3 brake.
+  is where a slower seeker loses most. A slower ``K_E`` near the set-point (0.3 /s) ran the centre closer to
+  the peak on constant rail but retreated too slowly after drops (5-7 % past the peak); a stronger brake
+  (a floor of 0.2 ``T_max``) left wheels unrecovered.
 """
 
 from __future__ import annotations
@@ -98,7 +105,8 @@ class AdaptiveCreep:
         self.retreat_past = bool(retreat_past)
         for name, value in (("xi_start", xi_start), ("xi_restart", xi_restart)):
             if not xi_min <= value <= xi_max:
-                raise ValueError(f"AdaptiveCreep: {name} must be in [xi_min, xi_max] = [{xi_min}, {xi_max}], got {value!r}")
+                raise ValueError(f"AdaptiveCreep: {name} must be in [xi_min, xi_max] = [{xi_min}, {xi_max}], "
+                                 f"got {value!r}")
         if not 0.0 <= drop_detect <= 2.0:
             raise ValueError(f"AdaptiveCreep: drop_detect must be in [0, 2] (a fall of ln mu; 0 turns it off), got "
                              f"{drop_detect!r}")

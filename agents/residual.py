@@ -17,8 +17,15 @@ act on transients. ``target_range`` > 0 gives the policy a second action that *s
 
 applied from the base's next step on (the base keeps it in its per-env state, ``state["target"]``, reset
 to ``s*_0`` at each episode start), so the policy can choose how close to the adhesion peak the PI
-operates. ``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its slope
-estimate and mode) to the policy's observation. ``ResidualVecEnv`` wraps an SB3 ``VecEnv`` for training
+operates. ``climb_range`` > 0 adds an action that *drives the base's integrator*: each step the PI's
+integrated torque (in its slope loop only) is multiplied by
+
+    exp(climb_range * a_climb * dt),                  a_climb in [-1, 1],
+
+so the policy can climb to newly available adhesion faster than the PI's own integral action (0.1-1.25
+/s in the log domain), or back off sooner; unlike the torque residual, the change persists.
+``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its slope estimate and
+mode) to the policy's observation. ``ResidualVecEnv`` wraps an SB3 ``VecEnv`` for training
 (train.py's ``residual`` hyperparameter); ``ResidualPolicy`` is the same composition behind the predictor
 protocol for evaluation. ``ResidualWrapper`` (a ``gymnasium.Wrapper``) and ``ResidualVectorWrapper`` (a
 ``gymnasium.vector.VectorWrapper``, next-step autoreset) give the same task to any Gymnasium learner
@@ -42,7 +49,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorWrapper
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-RESIDUAL_KEYS = ("base", "scale", "target_range", "features")
+RESIDUAL_KEYS = ("base", "scale", "target_range", "features", "climb_range")
 
 
 @dataclass(frozen=True)
@@ -54,6 +61,7 @@ class ResidualSpec:
     scale: float = 0.5
     target_range: float = 0.0  # log2 range of the set-point supervision (0: torque residual only)
     features: bool = False  # append the base's internal signals to the policy's observation
+    climb_range: float = 0.0  # [1/s] largest rate of the integrator action (0: none)
 
     def __post_init__(self) -> None:
         if not 0.0 < float(self.scale) <= 1.0:
@@ -61,6 +69,9 @@ class ResidualSpec:
         if not 0.0 <= float(self.target_range) <= 3.0:
             raise ValueError(f"residual target_range must be in [0, 3] (log2 of the set-point ratio), got "
                              f"{self.target_range}")
+        if not 0.0 <= float(self.climb_range) <= 20.0:
+            raise ValueError(f"residual climb_range must be in [0, 20] (1/s, the integrator action's largest "
+                             f"rate), got {self.climb_range}")
 
     @classmethod
     def from_dict(cls, d: dict) -> ResidualSpec:
@@ -70,15 +81,24 @@ class ResidualSpec:
         if "base" not in d:
             raise ValueError("residual: 'base' (a controller name) is required")
         return cls(base=str(d["base"]), scale=float(d.get("scale", 0.5)),
-                   target_range=float(d.get("target_range", 0.0)), features=bool(d.get("features", False)))
+                   target_range=float(d.get("target_range", 0.0)), features=bool(d.get("features", False)),
+                   climb_range=float(d.get("climb_range", 0.0)))
 
     @property
     def action_dim(self) -> int:
-        return 2 if self.target_range > 0.0 else 1
+        return 1 + (self.target_range > 0.0) + (self.climb_range > 0.0)
+
+    @property
+    def climb_index(self) -> int:
+        """The column of the integrator action in the policy's action."""
+        return 1 + (self.target_range > 0.0)
 
     def check_base(self, base) -> None:
         if self.target_range > 0.0 and not hasattr(base, "slope_target"):
             raise ValueError(f"residual target_range needs a base with a set-point (slope_target); "
+                             f"{self.base!r} has none")
+        if self.climb_range > 0.0 and not hasattr(base, "scale_integrator"):
+            raise ValueError(f"residual climb_range needs a base with an integrator (scale_integrator); "
                              f"{self.base!r} has none")
         if self.features and not hasattr(base, "features"):
             raise ValueError(f"residual features needs a base with features(state); {self.base!r} has none")
@@ -124,6 +144,9 @@ class _Composition:
         if self.spec.target_range > 0.0:
             a_t = np.clip(res[:, 1], -1.0, 1.0)
             state["target"] = self.base.slope_target * np.exp2(self.spec.target_range * a_t)
+        if self.spec.climb_range > 0.0:
+            a_c = np.clip(res[:, self.spec.climb_index], -1.0, 1.0)
+            self.base.scale_integrator(state, np.exp(self.spec.climb_range * self.base.s.dt * a_c))
         return combine(base_action, res[:, :1], self.spec.scale)
 
     def extra_dims(self, n_env: int) -> int:

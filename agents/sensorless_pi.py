@@ -267,6 +267,13 @@ class SensorlessPI:
         return np.stack([np.clip(state["slope"] / s0, -5.0, 20.0), state["target"] / s0, mode == NORMAL,
                          mode == RECOVER, mode == RAMP], axis=1).astype(np.float32)
 
+    def scale_integrator(self, state, factor) -> None:
+        """Multiply the integrated torque ``state["u_i"]`` by ``factor`` (per env) where the slope loop runs
+        (mode NORMAL), in place: a supervising policy's integrator action (:mod:`agents.residual`). The
+        loop's own limits (demand, drive, delivered torque) still apply at its next step."""
+        normal = state["mode"] == NORMAL
+        state["u_i"] = np.where(normal, state["u_i"] * np.asarray(factor, dtype=np.float64), state["u_i"])
+
     # --- stages ------------------------------------------------------------------------------------------
 
     def _slope(self, st, w, f, k):

@@ -61,3 +61,43 @@ def test_operates_left_of_the_peak_and_near_it(name, lo, hi):
     assert lo <= ratio <= hi, ratio  # the ceiling's target is 0.9 x the true peak creepage
     assert ep.record["time_past_peak_frac"] < 0.02
     assert ep.record["utilisation"] > 0.9
+
+
+def _steady_adaptive(steps: int = 600):
+    """The adaptive controller after ``steps`` control periods on constant low rail: (controller, the last
+    observation, its state)."""
+    env = ReAdhesionEnv(**BASE, ground_speed_sensor=True)
+    ctl = AdaptiveCreep.from_env(env)
+    obs, _ = env.reset(seed=0, options={"scenario": "low"})
+    state, start = None, np.array([True])
+    for _ in range(steps):
+        action, state = ctl.predict(obs[None, :], state=state, episode_start=start)
+        start = np.array([False])
+        obs, *_ = env.step(action[0])
+    return ctl, obs, state
+
+
+@pytest.mark.parametrize(("fall", "fires"), [(0.80, True), (0.92, False)])
+def test_an_adhesion_drop_restarts_the_seeker_left_of_every_peak(fall, fires):
+    from agents._common import ADHESION
+
+    ctl, obs, state = _steady_adaptive()
+    ln_xc = float(state["ln_xc"][0])
+    assert ln_xc > np.log(0.012)  # on low rail the centre sits well above the restart level
+    dropped = obs.copy()
+    dropped[ADHESION] *= fall  # the estimated adhesion coefficient falls by 20 % (8 %) in one step
+    action, new = ctl.predict(dropped[None, :], state=state, episode_start=np.array([False]))
+    if fires:  # -ln 0.8 = 0.22 > drop_detect 0.15: restart at xi_restart and brake
+        assert new["ln_xc"][0] == pytest.approx(np.log(0.008))
+        assert action[0, 0] < 0.0
+    else:  # -ln 0.92 = 0.08: within the dither's and the noise's swing, no reaction
+        assert abs(float(new["ln_xc"][0]) - ln_xc) < 0.05
+        assert action[0, 0] > 0.0
+
+
+def test_adaptive_rejects_restart_and_drop_settings_out_of_range():
+    env = ReAdhesionEnv(**BASE, ground_speed_sensor=True)
+    with pytest.raises(ValueError, match="xi_restart"):
+        AdaptiveCreep.from_env(env, xi_restart=0.001)
+    with pytest.raises(ValueError, match="drop_detect"):
+        AdaptiveCreep.from_env(env, drop_detect=-0.1)

@@ -93,3 +93,58 @@ def test_set_point_supervision_wrapper_equals_policy_and_moves_the_target():
         ResidualVecEnv(RailVecEnv(1, scenario="dry"), NoControl(), ResidualSpec(base="no_control", target_range=1.0))
     with pytest.raises(ValueError, match="unknown"):
         ResidualSpec.from_dict({"base": "sensorless_pi", "gain": 2})
+
+
+def test_integrator_action_scales_the_pi_integrator_in_its_slope_loop_only():
+    """With climb_range > 0 the last action multiplies the sensorless PI's integrated torque by
+    exp(R dt a) where the slope loop runs (not while ramping or recovering); the wrapper and the policy
+    give the same actions step for step."""
+    from agents.residual import ResidualSpec, _Composition
+    from agents.sensorless_pi import NORMAL, SensorlessPI
+
+    spec = ResidualSpec(base="sensorless_pi", scale=0.25, target_range=0.5, features=True, climb_range=2.0)
+    assert spec.action_dim == 3 and spec.climb_index == 2
+    assert ResidualSpec(base="sensorless_pi", climb_range=2.0).climb_index == 1
+    env = ReAdhesionEnv(scenario="dry")
+    base = SensorlessPI.from_env(env)
+    comp = _Composition(base, spec)
+    o, _ = env.reset(seed=3)
+    state, start = None, np.array([True])
+    modes = set()
+    for _ in range(400):
+        base_action, state, _ = comp.observe(o[None], state, start)
+        start = np.array([False])
+        before, mode = state["u_i"].copy(), state["mode"].copy()
+        a = comp.act(base_action, np.array([[0.0, 0.0, 1.0]]), state)
+        factor = np.exp(2.0 * base.s.dt) if mode[0] == NORMAL else 1.0
+        np.testing.assert_allclose(state["u_i"], before * factor, rtol=1e-12)
+        modes.add(int(mode[0]))
+        o, *_ = env.step(a[0])
+    assert NORMAL in modes and len(modes) > 1  # both branches ran
+
+    base_env = RailVecEnv(1, scenario="dry")
+    venv = ResidualVecEnv(base_env, SensorlessPI.from_env(base_env), spec)
+    assert venv.action_space.shape == (3,)
+    venv.seed(2)
+    obs = venv.reset()
+    env = ReAdhesionEnv(scenario="dry")
+    o, _ = env.reset(seed=2)
+    act = np.array([[0.1, -0.5, 0.7]], dtype=np.float32)
+
+    class _Three(_Constant):
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return act, state
+
+    pol = ResidualPolicy(SensorlessPI.from_env(env), _Three(None), spec)
+    state, start = None, np.array([True])
+    for _ in range(200):
+        a, state = pol.predict(o[None], state=state, episode_start=start)
+        start = np.array([False])
+        obs, r, _, _ = venv.step(act)
+        o, r1, *_ = env.step(a[0])
+        assert r[0] == np.float32(r1)
+        np.testing.assert_array_equal(obs[0, :o.size], o)
+    with pytest.raises(ValueError, match="climb_range"):
+        ResidualSpec(base="sensorless_pi", climb_range=-1.0)
+    with pytest.raises(ValueError, match="scale_integrator"):
+        ResidualVecEnv(RailVecEnv(1, scenario="dry"), NoControl(), ResidualSpec(base="no_control", climb_range=1.0))
