@@ -281,7 +281,8 @@ class EnvCore:
         self.task = tk.TaskModel(
             float(self.t_max), float(self.p_max), float(self.n_i), float(self.r), self.cap_w, self.cap_t,
             float(self.w_scale), float(self.a_scale), float(self.f_n_nominal), float(self.dt), float(self.f_floor),
-            weight_vector(config.reward), np.inf if config.max_creepage is None else float(config.max_creepage),
+            config.reward.reference_force(100.0 * self.f_floor), weight_vector(config.reward),
+            np.inf if config.max_creepage is None else float(config.max_creepage),
             float(config.ground_speed_noise), bool(config.ground_speed_sensor), bool(config.estimator_obs),
             bool(config.privileged),
             ACTION_DESIGNS.index(config.action), *ACTION_BOUNDS[config.action], torque_floor(float(self.t_max)))

@@ -56,10 +56,11 @@ INFO_SIZE = I_SEGMENT + 1
 class TaskModel(NamedTuple):
     """The task's constants: nameplate (``t_max`` [N m], ``p_max`` [W], ``n_i``, ``r`` [m]), the drive's
     capability table (``cap_w`` [rad/s], ``cap_t`` [N m]), the observation scales (``w_scale`` [rad/s],
-    ``a_scale`` [rad/s^2], ``f_n`` [N]), ``dt`` [s], ``f_floor`` [N], the reward weights (``TERM_NAMES``
-    order), ``max_creepage`` (inf: none), the ground-speed noise [m/s], the observation layout flags
-    (ground-speed sensor, estimator-health entries, privileged truth) and the action design
-    (``railgym.envs.actions``: its code, bounds and ``T_min`` [N m])."""
+    ``a_scale`` [rad/s^2], ``f_n`` [N]), ``dt`` [s], ``f_floor`` [N], ``f_ref`` [N] (the traction term's
+    reference force; 0: each step's target), the reward weights (``TERM_NAMES`` order), ``max_creepage``
+    (inf: none), the ground-speed noise [m/s], the observation layout flags (ground-speed sensor,
+    estimator-health entries, privileged truth) and the action design (``railgym.envs.actions``: its code,
+    bounds and ``T_min`` [N m])."""
 
     t_max: float
     p_max: float
@@ -72,6 +73,7 @@ class TaskModel(NamedTuple):
     f_n: float
     dt: float
     f_floor: float
+    f_ref: float
     weights: np.ndarray
     max_creepage: float
     ground_noise: float
@@ -228,7 +230,7 @@ def _after(actions, ground, pipe, task, ts, res):
         res.terminated[i] = term
         res.truncated[i] = (pipe.state.t[i] >= ts.durations[i] - 1e-9) and not term
         r, f_target = reward_kernel(o[pl.Q_F_MEAN], f_demand, o[pl.Q_F_PEAK_MEAN], o[pl.Q_XI_MAX], o[pl.Q_XI_PEAK],
-                                    a, ts.prev_action[i], term, task.f_floor, task.weights, terms)
+                                    a, ts.prev_action[i], term, task.f_floor, task.f_ref, task.weights, terms)
         res.reward[i] = r
         ts.prev_action[i] = a
         h = ts.hist[i]

@@ -35,3 +35,28 @@ def test_weights_validate():
         RewardWeights(creep=-1.0)
     with pytest.raises(TypeError):
         RewardWeights(creeep=1.0)
+
+
+def test_drive_reference_scores_the_shortfall_in_newtons():
+    # The same 2 kN shortfall against an 8 kN target: 25 % of the target, 10 % of a 20 kN drive force.
+    args = (np.array([6e3]), np.array([10e3]), np.array([8e3]), np.array([0.05]), np.array([0.1]),
+            np.array([0.5]), np.array([0.5]), np.array([False]), 100.0)
+    assert reward_terms(*args)["traction"][0] == pytest.approx(0.75)
+    assert reward_terms(*args, f_ref=20e3)["traction"][0] == pytest.approx(0.9)
+    assert RewardWeights(traction_reference="drive").reference_force(20e3) == 20e3
+    assert RewardWeights().reference_force(20e3) == 0.0
+    with pytest.raises(ValueError, match="traction_reference"):
+        RewardWeights(traction_reference="peak")
+
+
+def test_env_drive_reference_uses_the_force_at_the_torque_limit():
+    from railgym.envs.readhesion import ReAdhesionEnv
+
+    env = ReAdhesionEnv(scenario="leaves", reward={"traction_reference": "drive"})
+    npl = env.nameplate
+    f_drive = npl.torque_limit * npl.gear_ratio / (2.0 * npl.wheel_radius)
+    env.reset(seed=0)
+    for _ in range(50):
+        _, _, _, _, info = env.step(np.array([0.3], dtype=np.float32))
+        short = abs(info["adhesion_force_mean_n"] - info["target_force_n"])
+        assert info["reward_terms"]["traction"] == pytest.approx(1.0 - short / f_drive, rel=1e-9, abs=1e-12)
