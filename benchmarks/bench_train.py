@@ -2,13 +2,16 @@
 
     python benchmarks/bench_train.py                     # writes benchmarks/results/train.json
     python benchmarks/bench_train.py --rollouts 4 --torch-threads 2
+    python benchmarks/bench_train.py --n-envs 16 --n-steps 512 --out benchmarks/results/train_16x512.json
 
 Trains the shipped recipe (agents/hyperparams/ppo.yml, ``residual``: 8 envs, rollouts of 1024 x 8 steps,
 5 epochs of minibatches of 256, the sensorless PI as base) for ``--rollouts`` rollouts after one warm-up
 rollout (numba kernels and torch warm), and reports env steps per wall second including the policy
 updates: once as it is ("quiet"), and once with another process spinning on a CPU core ("loaded"; a
-Python busy loop, as a second training job or a test run would). Wall-clock figures depend on the
-machine and on whatever else runs on it: the json records the CPU count with the figures.
+Python busy loop, as a second training job or a test run would). ``--n-envs`` and ``--n-steps`` measure
+the same recipe with another rollout shape (16 x 512 keeps the 8192 steps per rollout, so the batch and
+the updates per env step stay the same). Wall-clock figures depend on the machine and on whatever else
+runs on it: the json records the CPU count with the figures.
 """
 
 from __future__ import annotations
@@ -26,13 +29,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def measure(rollouts: int, torch_threads: int, tmp: Path, tag: str) -> dict:
+def measure(rollouts: int, torch_threads: int, tmp: Path, tag: str, n_envs: int = 8, n_steps: int = 1024) -> dict:
     from agents import training
 
-    rollout = 1024 * 8
+    rollout = n_steps * n_envs
     args = training.build_parser().parse_args([
         "--run-dir", str(tmp / tag), "--n-timesteps", str(rollout * (rollouts + 1)), "--eval-freq", "0",
-        "--save-freq", str(10 * rollout * (rollouts + 1)), "--no-progress", "--torch-threads", str(torch_threads)])
+        "--save-freq", str(10 * rollout * (rollouts + 1)), "--no-progress", "--torch-threads", str(torch_threads),
+        "--n-envs", str(n_envs), "--hyperparams", f"n_steps:{n_steps}"])
     exp = training.setup(args)
     warm = rollout
     model = exp.model
@@ -48,27 +52,34 @@ def measure(rollouts: int, torch_threads: int, tmp: Path, tag: str) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--rollouts", type=int, default=2, help="timed rollouts of 8192 env steps (after a warm-up one)")
+    ap.add_argument("--rollouts", type=int, default=2,
+                    help="timed rollouts of n_envs x n_steps env steps (after a warm-up one)")
     ap.add_argument("--torch-threads", type=int, default=1)
+    ap.add_argument("--n-envs", type=int, default=8, help="envs per rollout (the recipe: 8)")
+    ap.add_argument("--n-steps", type=int, default=1024, help="steps per env per rollout (the recipe: 1024)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "train.json")
     args = ap.parse_args(argv)
     if args.rollouts < 1:
         ap.error(f"--rollouts must be >= 1, got {args.rollouts}")
     if args.torch_threads < 1:
         ap.error(f"--torch-threads must be >= 1, got {args.torch_threads}")
+    if args.n_envs < 1 or args.n_steps < 2:
+        ap.error(f"--n-envs must be >= 1 and --n-steps >= 2, got {args.n_envs} and {args.n_steps}")
     with tempfile.TemporaryDirectory() as tmp:
-        quiet = measure(args.rollouts, args.torch_threads, Path(tmp), "quiet")
+        shape = {"n_envs": args.n_envs, "n_steps": args.n_steps}
+        quiet = measure(args.rollouts, args.torch_threads, Path(tmp), "quiet", **shape)
         print(f"quiet:  {quiet['steps_per_s']:.0f} env steps/s ({quiet['env_steps']} steps in {quiet['wall_s']:.1f} s)",
               flush=True)
         busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
         try:
-            loaded = measure(args.rollouts, args.torch_threads, Path(tmp), "loaded")
+            loaded = measure(args.rollouts, args.torch_threads, Path(tmp), "loaded", **shape)
         finally:
             busy.kill()
             busy.wait()
         print(f"loaded: {loaded['steps_per_s']:.0f} env steps/s ({loaded['env_steps']} steps in "
               f"{loaded['wall_s']:.1f} s), quiet / loaded = {quiet['steps_per_s'] / loaded['steps_per_s']:.2f}")
-    result = {"what": "PPO, shipped residual recipe (8 envs, n_steps 1024, 5 epochs, batch 256), env + learner",
+    result = {"what": f"PPO, shipped residual recipe ({args.n_envs} envs, n_steps {args.n_steps}, 5 epochs, "
+                      "batch 256), env + learner",
               "torch_threads": args.torch_threads, "cpus": os.cpu_count(), "quiet": quiet, "loaded": loaded,
               "quiet_over_loaded": round(quiet["steps_per_s"] / loaded["steps_per_s"], 2),
               "command": "python benchmarks/bench_train.py " + " ".join(argv if argv is not None else sys.argv[1:])}
