@@ -140,11 +140,12 @@ class AdaptiveCreep:
 
         # Elasticity from the last dither period (differences of ln xi and ln mu).
         lx = np.log(np.maximum(xi, 1e-4))
+        ln_mu_ekf = np.log(np.maximum(o[:, ADHESION], 1e-4))  # the EKF's adhesion coefficient (also the drop test)
         if self.force == "ekf":
-            mu = o[:, ADHESION]
+            lm = ln_mu_ekf
         else:  # the shaft balance: the torque applied over the last step minus the inertia's share
             mu = (o[:, PREV_ACTION] * s.t_max - s.j_eqv * o[:, ACCEL] * s.a_scale) * s.force_per_torque / s.f_n
-        lm = np.log(np.maximum(mu, 1e-4))
+            lm = np.log(np.maximum(mu, 1e-4))
         k = st["k"] % self.n_win
         rows = np.arange(n)
         first = reset | (st["clean"] == 0)
@@ -168,14 +169,12 @@ class AdaptiveCreep:
             rate = np.where(np.nan_to_num(e) < 0.0, -self.rate_down, rate)
         ln_xc = np.where(valid, ln_xc + rate, ln_xc)
         runaway = (xi > np.maximum(self.runaway * st["target"], st["target"] + self.runaway_abs)) & ~reset
-        ln_xc = np.where(runaway, np.minimum(ln_xc, self.ln_restart), ln_xc)
         if self.drop_detect > 0.0:  # an adhesion drop: the EKF's mu falls well below its recent peak-hold
-            lmu = np.log(np.maximum(o[:, ADHESION], 1e-4))
-            hold = np.where(reset, lmu, np.maximum(lmu, st["mu_hold"] - self.drop_leak))
-            dropped = (lmu < hold - self.drop_detect) & ~reset
-            ln_xc = np.where(dropped, np.minimum(ln_xc, self.ln_restart), ln_xc)
+            hold = np.where(reset, ln_mu_ekf, np.maximum(ln_mu_ekf, st["mu_hold"] - self.drop_leak))
+            dropped = (ln_mu_ekf < hold - self.drop_detect) & ~reset
             runaway = runaway | dropped
-            st["mu_hold"] = np.where(dropped, lmu, hold)
+            st["mu_hold"] = np.where(dropped, ln_mu_ekf, hold)
+        ln_xc = np.where(runaway, np.minimum(ln_xc, self.ln_restart), ln_xc)
         clean = np.where(runaway, 0, clean)  # the window restarts after the slip
         ln_xc = np.clip(ln_xc, self.ln_min, self.ln_max)
         phase = self.omega * s.dt * (st["k"] + 1)

@@ -230,6 +230,7 @@ class EnvCore:
         self.f_n_nominal = pre.plant.contact.f_n
         self.w_scale = self.n_i * V_SCALE / self.r
         self.a_scale = self.t_max / dt_par.j_eqv
+        self.f_drive = self.t_max * self.n_i / (2.0 * self.r)  # the force at the torque limit [N]
         self.f_floor = 0.01 * self.t_max * self.n_i / (2.0 * self.r)
         self.m_est = pre.plant.motor.pack(dt_par.j_eqv, dt_par.c_v)
         est = pre.estimator
@@ -281,7 +282,7 @@ class EnvCore:
         self.task = tk.TaskModel(
             float(self.t_max), float(self.p_max), float(self.n_i), float(self.r), self.cap_w, self.cap_t,
             float(self.w_scale), float(self.a_scale), float(self.f_n_nominal), float(self.dt), float(self.f_floor),
-            config.reward.reference_force(100.0 * self.f_floor), weight_vector(config.reward),
+            config.reward.reference_force(self.f_drive), weight_vector(config.reward),
             np.inf if config.max_creepage is None else float(config.max_creepage),
             float(config.ground_speed_noise), bool(config.ground_speed_sensor), bool(config.estimator_obs),
             bool(config.privileged),

@@ -70,8 +70,6 @@ class RewardWeights:
         return (-low, self.traction)
 
 
-
-
 def weight_vector(w: RewardWeights) -> np.ndarray:
     """The weights in ``TERM_NAMES`` order, for the compiled step."""
     return np.array([getattr(w, n) for n in TERM_NAMES], dtype=float)
