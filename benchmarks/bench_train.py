@@ -2,16 +2,16 @@
 
     python benchmarks/bench_train.py                     # writes benchmarks/results/train.json
     python benchmarks/bench_train.py --rollouts 4 --torch-threads 2
-    python benchmarks/bench_train.py --n-envs 16 --n-steps 512 --out benchmarks/results/train_16x512.json
+    python benchmarks/bench_train.py --n-envs 8 --n-steps 1024 --out benchmarks/results/train_8x1024.json
 
-Trains the shipped recipe (agents/hyperparams/ppo.yml, ``residual``: 8 envs, rollouts of 1024 x 8 steps,
+Trains the shipped recipe (agents/hyperparams/ppo.yml, ``residual``: 16 envs, rollouts of 512 x 16 steps,
 5 epochs of minibatches of 256, the sensorless PI as base) for ``--rollouts`` rollouts after one warm-up
 rollout (numba kernels and torch warm), and reports env steps per wall second including the policy
 updates: once as it is ("quiet"), and once with another process spinning on a CPU core ("loaded"; a
-Python busy loop, as a second training job or a test run would). ``--n-envs`` and ``--n-steps`` measure
-the same recipe with another rollout shape (16 x 512 keeps the 8192 steps per rollout, so the batch and
-the updates per env step stay the same). Wall-clock figures depend on the machine and on whatever else
-runs on it: the json records the CPU count with the figures.
+Python busy loop, as a second training job or a test run would). ``--n-envs`` and ``--n-steps`` (default:
+the recipe's) measure the same recipe with another rollout shape (8 x 1024 and 32 x 256 keep the 8192
+steps per rollout, so the batch and the updates per env step stay the same). Wall-clock figures depend
+on the machine and on whatever else runs on it: the json records the CPU count with the figures.
 """
 
 from __future__ import annotations
@@ -29,7 +29,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def measure(rollouts: int, torch_threads: int, tmp: Path, tag: str, n_envs: int = 8, n_steps: int = 1024) -> dict:
+def recipe_shape() -> tuple[int, int]:
+    """``(n_envs, n_steps)`` of the shipped PPO recipe (agents/hyperparams/ppo.yml, its first entry)."""
+    from agents import training
+
+    _, hp = training.load_hyperparams("ppo", "railgym/ReAdhesion-v0", None, {})
+    return int(hp["n_envs"]), int(hp["n_steps"])
+
+
+def measure(rollouts: int, torch_threads: int, tmp: Path, tag: str, n_envs: int, n_steps: int) -> dict:
     from agents import training
 
     rollout = n_steps * n_envs
@@ -52,11 +60,12 @@ def measure(rollouts: int, torch_threads: int, tmp: Path, tag: str, n_envs: int 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--rollouts", type=int, default=2,
+    ap.add_argument("--rollouts", type=int, default=6,
                     help="timed rollouts of n_envs x n_steps env steps (after a warm-up one)")
     ap.add_argument("--torch-threads", type=int, default=1)
-    ap.add_argument("--n-envs", type=int, default=8, help="envs per rollout (the recipe: 8)")
-    ap.add_argument("--n-steps", type=int, default=1024, help="steps per env per rollout (the recipe: 1024)")
+    n_envs, n_steps = recipe_shape()
+    ap.add_argument("--n-envs", type=int, default=n_envs, help=f"envs per rollout (the recipe's: {n_envs})")
+    ap.add_argument("--n-steps", type=int, default=n_steps, help=f"steps per env per rollout (the recipe's: {n_steps})")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "train.json")
     args = ap.parse_args(argv)
     if args.rollouts < 1:

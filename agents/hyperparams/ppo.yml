@@ -1,7 +1,7 @@
 # PPO hyperparameters, keyed by ``<env id>:<recipe>`` (rl-baselines3-zoo style, one entry per recipe;
 # values are YAML, never eval'd). train.py --recipe chooses the entry (default: the first, ``residual``).
 #
-# residual: the shipped rl_residual policy (agents/policies/rl_residual.*) is this configuration, seed 1 of
+# residual: the shipped rl_residual policy (agents/policies/rl_residual.*) is this configuration, seed 3 of
 # seeds 0-4, its 401,408-step checkpoint chosen by agents/select_checkpoint.py on validation scenarios
 # (its json has the commands). It is a residual on the sensorless PI (agents/residual.py).
 # plain: the same PPO without a base controller (the network's output is the torque command). Over the
@@ -19,14 +19,19 @@ railgym/ReAdhesion-v0:residual: &ppo
     reward:
       past_peak: 2.5
       creep: 2.0
-  n_envs: 8
+  # 16 envs x 512 steps: rollouts of 8,192 steps (the batches and the updates per env step of 8 x 1024),
+  # 1.0-1.5x the env steps per second in adjacent runs (the PI base and the policy's forward pass cost per
+  # call, shared by twice the envs); five seeds train to the same held-out utilisation as 8 x 1024.
+  # 32 x 256 runs faster still but trained more conservatively (chosen checkpoints 0.862 and 0.854 on
+  # validation against 0.875 and 0.876 for seeds 0 and 1).
+  n_envs: 16
   n_timesteps: !!float 1e6
   policy: MlpPolicy
   normalize:
     norm_obs: true
     norm_reward: true
     gamma: 0.995
-  n_steps: 1024
+  n_steps: 512
   batch_size: 256
   # The set-point acts through the PI's integrator (seconds): a 2 s horizon (0.995 at 10 ms).
   gamma: 0.995
@@ -69,6 +74,9 @@ railgym/ReAdhesion-v0:scratch:
       creep: 2.0
       # The rate action's exploration noise would cost 0.5 x (a_k - a_k-1)^2 per step at the default.
       torque_rate: 0.1
+  # the shape the shipped rl_scratch policy was trained with
+  n_envs: 8
+  n_steps: 1024
   n_timesteps: !!float 2e6
   learning_rate: lin_3e-4
   residual: null

@@ -105,7 +105,7 @@ def test_recipes_rounding_and_bad_options():
     r, hp = load_hyperparams("ppo", "railgym/ReAdhesion-v0", None, {})
     assert r == "residual" and hp["residual"]["base"] == "sensorless_pi"
     r, hp = load_hyperparams("ppo", "railgym/ReAdhesion-v0", "plain", {})
-    assert r == "plain" and "residual" not in hp and hp["n_steps"] == 1024
+    assert r == "plain" and "residual" not in hp and hp["n_steps"] == 512 and hp["n_envs"] == 16
     with pytest.raises(SystemExit, match="--recipe must be one of residual, plain"):
         load_hyperparams("ppo", "railgym/ReAdhesion-v0", "fancy", {})
     assert rollout_size("ppo", {"n_steps": 1024}, 8) == 8192
