@@ -12,34 +12,56 @@ Law (per env, every control period ``dt``)
 2. **Dithered target.** The creep target is ``xi* = xi_c exp(a sin(Omega t))``: a log-domain dither of
    amplitude ``a`` at ``f_dither`` (a whole number of control steps per period) around the centre ``xi_c``.
 3. **Elasticity from the dither.** Each step a DFT over the last dither period of the *differences* of
-   ``ln xi^`` and of ``ln mu^`` (the EKF's adhesion coefficient, its 57 ms lag undone by ``1 + j Omega tau_F``)
-   gives their phasors ``X`` and ``M``; ``E = Re(M X*) / |X|^2`` is the curve's elasticity
-   ``d ln mu / d ln xi``: 1 in the linear region, 0 at the peak, negative past it. On the Polach curves it
-   is nearly the same function of ``xi / xi_peak`` on every rail and speed (about 0.15 at 0.4 of the peak
-   creepage, 0.1 at 0.6, 0.05 at 0.8), which makes it a condition-independent set-point.
+   the wheel's surface speed ``omega_m^ r / n_i`` (divided by ``V^`` and by the window's mean measured
+   creepage: ``d ln xi`` without the ground-speed noise, since the vehicle's speed changes too slowly to
+   carry the dither and its steady acceleration cancels in the differences) and of ``ln mu^`` (the EKF's
+   adhesion coefficient, its 57 ms lag undone by ``1 + j Omega tau_F``) gives their phasors ``X`` and ``M``;
+   ``E = Re(M X*) / |X|^2`` is the curve's elasticity ``d ln mu / d ln xi``: 1 in the linear region, 0 at
+   the peak, negative past it. On the Polach curves it is nearly the same function of ``xi / xi_peak`` on
+   every rail and speed (about 0.15 at 0.4 of the peak creepage, 0.1 at 0.6, 0.05 at 0.8), which makes it a
+   condition-independent set-point.
 4. **Peak seeking.** ``d ln xi_c / dt = K_E (E - E*) / E*`` limited to ``[-rate_down, rate_up]``, once the
    window holds a whole clean period with a measurable response (``|X|`` at least ``x_min`` of the dither).
 5. **Slips and adhesion drops.** While the measured creepage runs away beyond ``runaway`` x the target and
-   ``runaway_abs`` above it, or when the EKF's adhesion coefficient falls by more than ``drop_detect`` in
-   ``ln mu`` below its peak-hold (which leaks at ``drop_leak`` per second), the centre falls to
-   ``xi_restart`` at once, the window restarts and the drive brakes with ``brake`` x the estimated adhesion
-   torque until the wheel is back. ``xi_restart`` lies left of the smallest peak creepage of the paper's
-   curves (0.014 on very-low rail at 25 m/s) with the dither's swing, so that the seeker climbs to the new
-   peak from its stable side.
-6. **Creep PI** on ``xi*`` (log domain, anti-windup by clamping to the demand), as in :mod:`agents.creep_pi`.
+   a margin above it (``runaway_abs``, or ``runaway_sigma`` standard deviations of the measured creepage's
+   noise where that is larger: the sensor's noise is measured from the tracker's innovations), or when the
+   EKF's adhesion coefficient falls by more than ``drop_detect`` in ``ln mu`` below its peak-hold (which
+   leaks at ``drop_leak`` per second), the centre falls to the restart target at once, the window restarts
+   and the drive brakes with ``brake`` x the estimated adhesion torque until the wheel is back.
+6. **Speed-scaled targets.** The start, the restart and the lowest centre are fractions ``f_start``,
+   ``f_restart`` and ``f_min`` of ``xi_low(V) = xi_peak_low / sqrt(V / 1 m/s)``, the peak creepage of the
+   lowest-adhesion rail the drive is designed for (0.071: the paper's very-low curve within 1 % from 2 to
+   30 m/s), and at least ``xi_start``, ``xi_restart`` and ``xi_min``. At speed this is the paper's
+   smallest peak creepage (0.014 at 25 m/s); at a few m/s every curve's peak lies at several times that
+   (0.036 at 4 m/s on very-low rail, 0.25 on dry), where a fixed target of 0.008-0.015 is a slip speed
+   below the ground-speed sensor's noise, and the seeker climbs from the stable side of the new peak.
+7. **Creep PI** on ``xi*`` (log domain, anti-windup by clamping to the demand), as in :mod:`agents.creep_pi`.
 
-Choices (tuned only on validation scenarios, random:100000-100029 and the named paper, dry_to_very_low,
-leaves, oil, low and dry, then checked on random:100030-100099; the README's Results section has the
-held-out figures; the documentation's tuning notes list every setting measured):
+Choices (tuned only on validation scenarios: first random:100000-100029 and the named paper,
+dry_to_very_low, leaves, oil, low and dry, checked on random:100030-100099; the speed-scaled targets and
+the wheel-speed phasor on random:100000-100199. The README's Results section has the held-out figures;
+the documentation's tuning notes list every setting measured):
 
+* The speed-scaled targets (``f_start`` 0.8, ``f_restart`` 0.5, ``f_min`` 0.4 of ``xi_low(V)``) and the
+  wheel-speed phasor: on random:100000-100199 the fixed targets (0.015 / 0.008 / 0.006) measured 0.916
+  utilisation with 1.09 % of the time past the peak, 0.929 / 1.06 % with both. Below about 6 m/s the fixed
+  targets were slip speeds of 0.03-0.06 m/s, inside the sensor's noise (0.05 m/s): the seeker, restarted
+  there after an adhesion rise or at the start, read the elasticity near zero (the noise in ``X``
+  attenuates the ratio: -25 % with a 0.1 m/s noise at 5 m/s on a synthetic curve) and stayed there for
+  seconds (utilisation 0.32-0.78 in the worst episodes).
 * The force for the elasticity is the EKF's adhesion estimate with its 57 ms lag undone at the dither
   frequency (``force="ekf"``), with ``E*`` = 0.12 (about half the peak creepage, 95 % of the peak force).
   The shaft balance ``T_applied - J_eqv dw/dt`` (``force="torque_balance"``) is noisier: it needs ``E*``
   0.08 for the same operating point (0.929 utilisation / 1.0 % past the peak against 0.931 / 0.9 %).
-* ``xi_restart`` 0.008: restarting at the start-up target (0.012-0.015) put the dithered target past the
-  peak on very-low rail at speed (0.81-1.34 of it) until the first clean window; 0.008 cut the time past the
-  peak on random:100000-100029 from 1.3 to 0.9 % (utilisation 0.933 -> 0.931). The drop detector (0.15 in
-  ``ln mu``, a 14 % fall) catches a drop that the creep PI rides on the falling side without a runaway.
+* The restart below the centre after a slip: restarting at the start-up target (0.012-0.015) put the
+  dithered target past the peak on very-low rail at speed (0.81-1.34 of it) until the first clean window;
+  a lower restart (0.008 then, ``f_restart`` 0.5 now) cut the time past the peak on random:100000-100029
+  from 1.3 to 0.9 % (utilisation 0.933 -> 0.931). The drop detector (0.15 in ``ln mu``, a 14 % fall)
+  catches a drop that the creep PI rides on the falling side without a runaway.
+* ``runaway_sigma`` 4: a runaway margin of at least four standard deviations of the measured creepage's
+  noise. With the speed-scaled targets it changed 7 of the 200 validation episodes (by less than 0.005
+  each) at the default sensor noise, and measured +0.001 utilisation with 0.03 points less time past the
+  peak at twice that noise (``ground_speed_noise`` 0.1 m/s): a safeguard for noisier sensors.
 * 5 Hz dither (20 steps per period), amplitude 0.25 in ``ln xi``: 2 Hz tracked too slowly after adhesion
   rises, 10 Hz was too noisy (5 % past the peak); 0.25 against 0.15 cut the time past the peak from 2.0 to
   0.7 % for the same utilisation (the Polach curves are flat near the peak, so the swing costs little).
@@ -66,6 +88,8 @@ from agents._common import (
     ground_speed_creepage,
 )
 
+V_NOISE_START = 0.05  # m/s: the ground-speed noise assumed until the tracker's innovations have measured it
+
 
 class AdaptiveCreep:
     """Creep PI with an extremum-seeking creep target (see the module docstring)."""
@@ -78,7 +102,8 @@ class AdaptiveCreep:
                  rate_down: float = 3.0, dither: float = 0.25, f_dither: float = 5.0, tau_f: float = 0.057,
                  x_min: float = 0.2, runaway: float = 1.5, runaway_abs: float = 0.006, brake: float = 0.3,
                  xi_start: float = 0.015, xi_restart: float = 0.008, xi_min: float = 0.006, xi_max: float = 0.4,
-                 force: str = "ekf",
+                 force: str = "ekf", xi_peak_low: float = 0.071, f_start: float = 0.8, f_restart: float = 0.5,
+                 f_min: float = 0.4, runaway_sigma: float = 4.0, noise_tau: float = 1.0,
                  retreat_past: bool = False, kp: float = 0.6, ki: float = 6.0, err_clip: float = 5.0,
                  alpha: float = 0.08, beta: float = 0.002, v_min: float = 1.0, u_min: float = 0.01,
                  u_start: float = 0.02, drop_detect: float = 0.15, drop_leak: float = 0.5):
@@ -107,6 +132,23 @@ class AdaptiveCreep:
             if not xi_min <= value <= xi_max:
                 raise ValueError(f"AdaptiveCreep: {name} must be in [xi_min, xi_max] = [{xi_min}, {xi_max}], "
                                  f"got {value!r}")
+        if not 0.0 <= xi_peak_low <= 1.0:
+            raise ValueError(f"AdaptiveCreep: xi_peak_low must be in [0, 1] (0 turns the speed scaling off), got "
+                             f"{xi_peak_low!r}")
+        if not 0.0 <= f_min <= f_restart <= 1.5 or not 0.0 <= f_start <= 1.5:
+            raise ValueError(f"AdaptiveCreep: need 0 <= f_min <= f_restart <= 1.5 and 0 <= f_start <= 1.5, got "
+                             f"f_min={f_min!r}, f_restart={f_restart!r}, f_start={f_start!r}")
+        if not 0.0 <= runaway_sigma <= 20.0:
+            raise ValueError(f"AdaptiveCreep: runaway_sigma must be in [0, 20] (0 turns it off), got {runaway_sigma!r}")
+        if not noise_tau > 0.0:
+            raise ValueError(f"AdaptiveCreep: noise_tau must be > 0 s, got {noise_tau!r}")
+        self.xi_peak_low, self.f_start, self.f_restart, self.f_min = (float(xi_peak_low), float(f_start),
+                                                                      float(f_restart), float(f_min))
+        self.runaway_sigma, self.noise_a = float(runaway_sigma), scales.dt / float(noise_tau)
+        # The tracker's output noise over the sensor's (steady-state alpha-beta filter): var ratio
+        # (2 a^2 + 2 b - 3 a b) / (a (4 - 2 a - b)).
+        a, b = float(alpha), float(beta)
+        self.noise_gain = float(np.sqrt((2 * a * a + 2 * b - 3 * a * b) / (a * (4 - 2 * a - b))))
         if not 0.0 <= drop_detect <= 2.0:
             raise ValueError(f"AdaptiveCreep: drop_detect must be in [0, 2] (a fall of ln mu; 0 turns it off), got "
                              f"{drop_detect!r}")
@@ -126,7 +168,8 @@ class AdaptiveCreep:
         return {"v": z.copy(), "vdot": z.copy(), "mu_hold": np.full(n, -30.0), "ln_u": np.full(n, np.log(self.u_start)),
                 "ln_xc": np.full(n, self.ln_start), "k": np.zeros(n, dtype=np.int64),
                 "clean": np.zeros(n, dtype=np.int64),
-                "dx": np.zeros((n, self.n_win)), "dm": np.zeros((n, self.n_win)), "lx": z.copy(), "lm": z.copy(),
+                "dx": np.zeros((n, self.n_win)), "dm": np.zeros((n, self.n_win)), "xs": np.zeros((n, self.n_win)),
+                "lw": z.copy(), "lm": z.copy(), "noise_var": np.full(n, V_NOISE_START ** 2),
                 "elasticity": np.full(n, np.nan), "target": np.full(n, np.exp(self.ln_start))}
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
@@ -135,11 +178,24 @@ class AdaptiveCreep:
         n = o.shape[0]
         st, reset = batch_state(state, n, episode_start, self._init)
         w = o[:, OMEGA] * s.w_scale
-        xi, v, vdot = ground_speed_creepage(w, o[:, GROUND_SPEED] * s.v_scale, st, reset, s.dt, self.alpha,
-                                            self.beta, self.v_min, s.r, s.n_i)
+        v_meas = o[:, GROUND_SPEED] * s.v_scale
+        # The sensor's noise from the tracker's innovations (before its update), for the runaway test.
+        innov = v_meas - np.where(reset, v_meas, st["v"] + s.dt * st["vdot"])
+        noise_var = np.where(reset, V_NOISE_START ** 2, st["noise_var"] + self.noise_a * (innov ** 2 - st["noise_var"]))
+        xi, v, vdot = ground_speed_creepage(w, v_meas, st, reset, s.dt, self.alpha, self.beta, self.v_min, s.r, s.n_i)
+        v_abs = np.maximum(np.abs(v), self.v_min)
+        sigma_xi = self.noise_gain * np.sqrt(noise_var) / v_abs  # the measured creepage's noise
 
-        # Elasticity from the last dither period (differences of ln xi and ln mu).
-        lx = np.log(np.maximum(xi, 1e-4))
+        # The creep targets at the start, after a slip and at least, scaled with the lowest rail's peak creepage.
+        xi_low = self.xi_peak_low / np.sqrt(v_abs)
+        ln_start = np.log(np.clip(self.f_start * xi_low, np.exp(self.ln_start), np.exp(self.ln_max)))
+        ln_restart = np.log(np.clip(self.f_restart * xi_low, np.exp(self.ln_restart), np.exp(self.ln_max)))
+        ln_floor = np.log(np.clip(self.f_min * xi_low, np.exp(self.ln_min), np.exp(self.ln_max)))
+        st["ln_xc"] = np.where(reset, ln_start, st["ln_xc"])
+
+        # Elasticity from the last dither period: the differences of the wheel's surface speed over the
+        # window's mean measured creepage (d ln xi without the ground-speed noise) and of ln mu.
+        lw = w * s.r / s.n_i
         ln_mu_ekf = np.log(np.maximum(o[:, ADHESION], 1e-4))  # the EKF's adhesion coefficient (also the drop test)
         if self.force == "ekf":
             lm = ln_mu_ekf
@@ -149,10 +205,11 @@ class AdaptiveCreep:
         k = st["k"] % self.n_win
         rows = np.arange(n)
         first = reset | (st["clean"] == 0)
-        st["dx"][rows, k] = np.where(first, 0.0, lx - st["lx"])
+        st["dx"][rows, k] = np.where(first, 0.0, (lw - st["lw"]) / v_abs)
+        st["xs"][rows, k] = xi
         st["dm"][rows, k] = np.where(first, 0.0, lm - st["lm"])
         clean = np.where(reset, 0, st["clean"] + 1)
-        xph = st["dx"] @ self.basis
+        xph = (st["dx"] @ self.basis) / np.maximum(st["xs"].mean(axis=1), 1e-4)
         mph = (st["dm"] @ self.basis) * self.lag
         x2 = np.abs(xph) ** 2
         # |X| of a pure dither of amplitude a in ln xi: the DFT of its differences has magnitude
@@ -168,15 +225,16 @@ class AdaptiveCreep:
         if self.retreat_past:  # past the peak: back off at the full rate
             rate = np.where(np.nan_to_num(e) < 0.0, -self.rate_down, rate)
         ln_xc = np.where(valid, ln_xc + rate, ln_xc)
-        runaway = (xi > np.maximum(self.runaway * st["target"], st["target"] + self.runaway_abs)) & ~reset
+        margin = np.maximum(self.runaway_abs, self.runaway_sigma * sigma_xi)
+        runaway = (xi > np.maximum(self.runaway * st["target"], st["target"] + margin)) & ~reset
         if self.drop_detect > 0.0:  # an adhesion drop: the EKF's mu falls well below its recent peak-hold
             hold = np.where(reset, ln_mu_ekf, np.maximum(ln_mu_ekf, st["mu_hold"] - self.drop_leak))
             dropped = (ln_mu_ekf < hold - self.drop_detect) & ~reset
             runaway = runaway | dropped
             st["mu_hold"] = np.where(dropped, ln_mu_ekf, hold)
-        ln_xc = np.where(runaway, np.minimum(ln_xc, self.ln_restart), ln_xc)
+        ln_xc = np.where(runaway, np.minimum(ln_xc, ln_restart), ln_xc)
         clean = np.where(runaway, 0, clean)  # the window restarts after the slip
-        ln_xc = np.clip(ln_xc, self.ln_min, self.ln_max)
+        ln_xc = np.clip(ln_xc, ln_floor, self.ln_max)
         phase = self.omega * s.dt * (st["k"] + 1)
         target = np.exp(ln_xc + self.dither * np.sin(phase))
 
@@ -189,6 +247,6 @@ class AdaptiveCreep:
         if self.brake > 0.0:  # in a runaway slip: brake with a share of the adhesion torque to get back
             t_adh = np.maximum(o[:, ADHESION], 0.0) * s.f_n / s.force_per_torque
             u = np.where(runaway, -self.brake * t_adh / s.t_max, u)
-        st.update(v=v, vdot=vdot, ln_u=ln_u, ln_xc=ln_xc, k=st["k"] + 1, clean=clean, lx=lx, lm=lm,
+        st.update(v=v, vdot=vdot, ln_u=ln_u, ln_xc=ln_xc, k=st["k"] + 1, clean=clean, lw=lw, lm=lm, noise_var=noise_var,
                   elasticity=np.where(valid, e, st["elasticity"]), target=target)
         return u.astype(np.float32)[:, None], st
