@@ -30,7 +30,7 @@ Law (per env, every control period ``dt``)
    and the drive brakes with ``brake`` x the estimated adhesion torque until the wheel is back.
 6. **Speed-scaled targets.** The start, the restart and the lowest centre are fractions ``f_start``,
    ``f_restart`` and ``f_min`` of ``xi_low(V) = xi_peak_low / sqrt(V / 1 m/s)``, the peak creepage of the
-   lowest-adhesion rail the drive is designed for (0.071: the paper's very-low curve within 1 % from 2 to
+   lowest-adhesion rail the drive is designed for (0.071: the paper's very-low curve within 1.5 % from 2 to
    30 m/s), and at least ``xi_start``, ``xi_restart`` and ``xi_min``. At speed this is the paper's
    smallest peak creepage (0.014 at 25 m/s); at a few m/s every curve's peak lies at several times that
    (0.036 at 4 m/s on very-low rail, 0.25 on dry), where a fixed target of 0.008-0.015 is a slip speed
