@@ -76,14 +76,15 @@ def ground_speed_creepage(w, v_meas, st, reset, dt: float, alpha: float, beta: f
     """Creepage from the motor speed ``w`` [rad/s] and the measured ground speed ``v_meas`` [m/s] through an
     alpha-beta tracker (it follows an acceleration without lag and smooths the sensor noise); the tracker's
     state is ``st["v"]``, ``st["vdot"]`` (started at the measurement where ``reset``). Returns
-    ``(xi, v, vdot)``: the caller stores ``v`` and ``vdot`` back when the step is done."""
+    ``(xi, v, vdot, innovation)``: the caller stores ``v`` and ``vdot`` back when the step is done; the
+    innovation ``v_meas - v_predicted`` [m/s] is the sensor's noise plus the tracker's prediction error."""
     st["v"][reset] = v_meas[reset]
     v_pred = st["v"] + dt * st["vdot"]
     resid = v_meas - v_pred
     v = v_pred + alpha * resid
     vdot = st["vdot"] + beta / dt * resid
     xi = (w * r / n_i - v) / np.maximum(np.abs(v), v_min)
-    return xi, v, vdot
+    return xi, v, vdot, resid
 
 
 def start_mask(episode_start, n: int) -> np.ndarray:

@@ -179,10 +179,10 @@ class AdaptiveCreep:
         st, reset = batch_state(state, n, episode_start, self._init)
         w = o[:, OMEGA] * s.w_scale
         v_meas = o[:, GROUND_SPEED] * s.v_scale
-        # The sensor's noise from the tracker's innovations (before its update), for the runaway test.
-        innov = v_meas - np.where(reset, v_meas, st["v"] + s.dt * st["vdot"])
+        xi, v, vdot, innov = ground_speed_creepage(w, v_meas, st, reset, s.dt, self.alpha, self.beta, self.v_min,
+                                                   s.r, s.n_i)
+        # The sensor's noise from the tracker's innovations, for the runaway test.
         noise_var = np.where(reset, V_NOISE_START ** 2, st["noise_var"] + self.noise_a * (innov ** 2 - st["noise_var"]))
-        xi, v, vdot = ground_speed_creepage(w, v_meas, st, reset, s.dt, self.alpha, self.beta, self.v_min, s.r, s.n_i)
         v_abs = np.maximum(np.abs(v), self.v_min)
         sigma_xi = self.noise_gain * np.sqrt(noise_var) / v_abs  # the measured creepage's noise
 

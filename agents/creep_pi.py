@@ -80,7 +80,7 @@ class CreepPI:
         n = o.shape[0]
         st, reset = batch_state(state, n, episode_start, self._init)
         w = o[:, OMEGA] * s.w_scale
-        xi, v, vdot = ground_speed_creepage(w, o[:, GROUND_SPEED] * s.v_scale, st, reset, s.dt, self.alpha,
+        xi, v, vdot, _ = ground_speed_creepage(w, o[:, GROUND_SPEED] * s.v_scale, st, reset, s.dt, self.alpha,
                                             self.beta, self.v_min, s.r, s.n_i)
         err = np.clip((self.target - xi) / self.target, -self.err_clip, 1.0)
         cap = np.clip(o[:, DEMAND], 0.0, 1.0) * s.available_fraction(w)

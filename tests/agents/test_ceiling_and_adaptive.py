@@ -118,7 +118,7 @@ def test_tracker_noise_gain_matches_a_simulated_tracker():
     st = {"v": np.zeros(n), "vdot": np.zeros(n)}
     out = []
     for k in range(steps):
-        _, v, vdot = ground_speed_creepage(np.zeros(n), 10.0 + rng.normal(0.0, 1.0, n), st, np.full(n, k == 0),
+        _, v, vdot, _ = ground_speed_creepage(np.zeros(n), 10.0 + rng.normal(0.0, 1.0, n), st, np.full(n, k == 0),
                                            ctl.s.dt, ctl.alpha, ctl.beta, ctl.v_min, ctl.s.r, ctl.s.n_i)
         st["v"], st["vdot"] = v, vdot
         if k >= 500:
