@@ -60,6 +60,13 @@ CONTROLLERS: dict[str, ControllerSpec] = {
     "oracle_ceiling": ControllerSpec("oracle_ceiling", "agents.oracle_ceiling", "OracleCeiling", {"privileged": True},
                                      "privileged ceiling: creep PI on the true creepage and peak"),
 }
+# Bases that a policy composes with (agents/residual.py) but that are no controllers of their own: the
+# benchmark does not list them; make_controller builds them by name.
+BASES: dict[str, ControllerSpec] = {
+    "dither_probe": ControllerSpec("dither_probe", "agents.dither_probe", "DitherProbe", {},
+                                   "the torque dither and slope measurement, no control law (a from-scratch "
+                                   "policy's base)"),
+}
 INFORMATION = ("sensorless", "ground_speed", "privileged")
 # Env options of a policy's training that the benchmark sets itself (its scenarios, preset and no early
 # termination): a policy is evaluated without them.
@@ -107,8 +114,11 @@ def env_kwargs_for(name: str, policy: Path | None = None) -> dict:
 
 
 def _spec(name: str) -> ControllerSpec:
+    if name in BASES:
+        return BASES[name]
     if name not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {tuple(CONTROLLERS)}, got {name!r}")
+        raise ValueError(f"controller must be one of {tuple(CONTROLLERS)} (or a residual base, one of "
+                         f"{tuple(BASES)}), got {name!r}")
     return CONTROLLERS[name]
 
 

@@ -175,7 +175,7 @@ def _spec_and_base(env, spec, base):
     return as_spec(base, spec), base
 
 
-class ResidualWrapper(gym.Wrapper):
+class ResidualWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Gymnasium wrapper: the agent's action is the residual on ``base``'s action (+ its set-point).
 
     ``ResidualWrapper(env, spec, base=None)``: ``spec`` a :class:`ResidualSpec`, its dict (train.py's
@@ -184,7 +184,8 @@ class ResidualWrapper(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, spec: ResidualSpec | dict | float, base=None):
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, spec=spec, base=base)
+        gym.Wrapper.__init__(self, env)
         spec, base = _spec_and_base(env, spec, base)
         self.comp = _Composition(base, spec)
         self.base, self.residual_spec = base, spec

@@ -80,3 +80,15 @@ railgym/ReAdhesion-v0:scratch:
   n_timesteps: !!float 2e6
   learning_rate: lin_3e-4
   residual: null
+
+# scratch_probe: no control law inside; the network's output is the change of the log torque per step (up
+# to 20 /s, residual's climb_range) and a +-25 % correction of the step's torque, around a level that the
+# dither probe (agents/dither_probe.py) only dithers and measures: the policy sees the adhesion-slope
+# estimate, the slip flag and the slow-runaway signal the sensorless PI would see, and decides everything.
+railgym/ReAdhesion-v0:scratch_probe:
+  <<: *ppo
+  residual:
+    base: dither_probe
+    scale: 0.25
+    climb_range: 20.0
+    features: true

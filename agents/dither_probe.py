@@ -1,0 +1,102 @@
+"""The drive's torque dither and adhesion-slope measurement, with no control law: a base for a
+from-scratch policy.
+
+A sensorless drive cannot see where the adhesion peak is unless it excites the contact: the sensorless PI
+(:mod:`agents.sensorless_pi`) dithers the torque at 2 Hz and reads the adhesion slope ``d mu / d xi`` from
+the speed and force responses. ``DitherProbe`` is that measurement alone. It holds a torque *level*
+``u`` (a fraction of T_max, starting each episode at 0.025, the ``log_rate`` action design's start) that
+it never changes by itself, adds the dither to it, and reports what the measurement sees. Everything a
+controller would decide -- how fast to raise the torque, when to back off, how to recover from a slip --
+is left to whoever drives its level, through :meth:`scale_integrator`:
+
+    u <- clip(u * factor, u_min, cap - d)          (cap: the demand x the drive's torque/power limit)
+
+With :mod:`agents.residual`'s ``climb_range`` the policy's action is the change of the log torque per step
+(``factor = exp(climb_range a dt)``, a log-rate action design up to ``climb_range`` per second) and its
+torque residual a multiplicative correction of the step's torque: the network's output is the torque
+command, and no controller is inside.
+
+:meth:`features` (the policy's extra observation, ``(n, 6)``): the slope estimate over the PI's nominal
+set-point 0.6 (clipped to [-5, 20]), whether the estimate's window holds a clean dither period, the slip
+detector's flag, the mean excess torque ``J_eqv dw/dt`` over the last dither period relative to the torque
+(clipped to [-2, 2]; a slow runaway past the peak), ``ln(u / cap)`` (clipped to [-8, 0]: how far the
+level is below the demand) and the dither's amplitude relative to the level.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents._common import Scales, as_batch, batch_state
+from agents.sensorless_pi import NORMAL, DitherParams, SensorlessPI, _check
+
+FEATURES = ("slope_over_target", "window_clean", "slipping", "drift_rel", "log_level_over_cap", "dither_rel")
+
+
+class DitherProbe:
+    """Torque dither + adhesion-slope estimate around a torque level that only :meth:`scale_integrator`
+    moves (see the module docstring). Predictor protocol over a batch of envs, ``state`` a dict of per-env
+    arrays.
+
+    :param scales: the env's nameplate data and observation scales (:meth:`from_env` reads them).
+    :param dither: the slope measurement's :class:`agents.sensorless_pi.DitherParams` (or a dict).
+    :param u_start: the level at each episode start (fraction of T_max), in (0, 1].
+    :param u_min: the lowest level (fraction of T_max), in (0, u_start].
+    """
+
+    name = "dither_probe"
+
+    def __init__(self, scales: Scales, *, dither: DitherParams | dict | None = None, u_start: float = 0.025,
+                 u_min: float = 0.005):
+        _check("DitherProbe", "u_start", u_start, 0.0, 1.0)
+        _check("DitherProbe", "u_min", u_min, 0.0, float(u_start))
+        self.s = scales
+        # The PI's measurement and output stages, with the level in place of its integrator.
+        self._m = SensorlessPI(scales, dither=dither, windup={"u_min": float(u_min)},
+                               ramp={"u_start": float(u_start)})
+        self.u_start, self.u_min = float(u_start), float(u_min)
+        self.drift_floor_nm = self._m.recovery.drift_nm
+
+    @classmethod
+    def from_env(cls, env, **kw) -> DitherProbe:
+        return cls(Scales.from_env(env), **kw)
+
+    def _init(self, n: int) -> dict[str, np.ndarray]:
+        st = self._m._init(n)
+        st["mode"][:] = NORMAL
+        st["cap"] = np.ones(n)
+        st["drift"] = np.zeros(n)
+        st["slipping"] = np.zeros(n, dtype=bool)
+        st["d"] = np.zeros(n)
+        return st
+
+    def features(self, state) -> np.ndarray:
+        """The measurement's signals, ``(n, 6)`` (:data:`FEATURES`; see the module docstring)."""
+        s0 = self._m.slope.target
+        level = np.log(np.maximum(state["u_i"], 1e-9) / np.maximum(state["cap"], 1e-9))
+        return np.stack([np.clip(state["slope"] / s0, -5.0, 20.0), state["clean"] >= self._m.n_win,
+                         state["slipping"], np.clip(state["drift"], -2.0, 2.0), np.clip(level, -8.0, 0.0),
+                         state["d"] / np.maximum(state["u_i"], 1e-9)], axis=1).astype(np.float32)
+
+    def scale_integrator(self, state, factor) -> None:
+        """Multiply the torque level ``state["u_i"]`` by ``factor`` (per env), in place; the limits apply at
+        the next step."""
+        state["u_i"] = state["u_i"] * np.asarray(factor, dtype=np.float64)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        """Actions ``(n, 1)`` (float32): the level plus the dither, below the demand; and the new state."""
+        m, s = self._m, self.s
+        o = as_batch(obs, s.obs_dim)
+        st, reset = batch_state(state, o.shape[0], episode_start, self._init)
+        k, mode = st["k"], st["mode"]
+        x, clean = m._measure(o, st, reset, mode)
+        u, u_i, clean, d = m._output(x, st, st["u_i"].copy(), mode, clean, k)
+        drift_nm = s.j_eqv * st["buf_w"].sum(axis=1) / (m.n_win * s.dt)
+        drift = np.where(x.full, drift_nm / np.maximum(np.abs(x.applied), self.drift_floor_nm), 0.0)
+        steady = ~x.slipping & ~reset
+        noise = m.detector.next_noise(st["noise"], x.a, st["a_prev"], steady)
+        allow = m.detector.next_allow(st["allow"], u, st["u_prev"], m.recovery.allow_dither * d * s.t_max)
+        st.update(k=k + 1, u_i=u_i, u_prev=u, w_prev=x.w, f_prev=x.f, a_prev=x.a, t_load_prev=x.t_load,
+                  clean=clean, dither=x.dither, slope=x.slope, allow=allow, noise=noise, cap=np.maximum(x.cap, 1e-9),
+                  drift=drift, slipping=x.slipping, d=d)
+        return u.astype(np.float32)[:, None], st

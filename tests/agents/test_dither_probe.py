@@ -1,0 +1,114 @@
+"""The dither probe (a from-scratch policy's base): it holds its level, dithers it, measures the slope
+the contact really has, and moves only when told to."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import railgym
+from agents.dither_probe import FEATURES, DitherProbe
+from agents.residual import ResidualWrapper
+
+
+def make_env(scenario="dry"):
+    return gym.make(railgym.ENV_ID, preset="traction", scenario=scenario, control_period=0.01, max_creepage=None)
+
+
+def run(probe, env, steps, level=None, seed=0):
+    """Closed loop with the probe alone (``level``: set the level once, after the first step); returns the
+    actions, the states' levels, the features and the infos."""
+    obs, _ = env.reset(seed=seed)
+    state, out = None, {"a": [], "u": [], "f": [], "info": []}
+    for k in range(steps):
+        a, state = probe.predict(obs[None], state=state, episode_start=np.array([k == 0]))
+        if k == 0 and level is not None:
+            probe.scale_integrator(state, level / state["u_i"])
+        out["a"].append(a[0, 0])
+        out["u"].append(state["u_i"][0])
+        out["f"].append(probe.features(state)[0])
+        obs, _, terminated, truncated, info = env.step(a[0])
+        out["info"].append(info)
+        assert not (terminated or truncated)
+    return {k: (np.array(v) if k != "info" else v) for k, v in out.items()}
+
+
+def test_level_is_held_and_the_dither_averages_out():
+    env = make_env()
+    probe = DitherProbe.from_env(env)
+    r = run(probe, env, 300)
+    np.testing.assert_array_equal(r["u"], np.full(300, 0.025))  # nothing moves the level by itself
+    n = probe._m.n_win
+    # after the first period the action is the level plus a whole-period sine: its period mean is the level
+    means = r["a"][n:n + 4 * n].reshape(4, n).mean(axis=1)
+    np.testing.assert_allclose(means, 0.025, rtol=1e-5)
+    assert np.ptp(r["a"][n:]) > 0.01  # and it is dithered
+    assert r["f"].shape == (300, len(FEATURES))
+
+
+def test_scale_integrator_moves_the_level_within_its_limits():
+    env = make_env()
+    probe = DitherProbe.from_env(env)
+    obs, _ = env.reset(seed=0)
+    _, st = probe.predict(obs[None], episode_start=np.array([True]))
+    probe.scale_integrator(st, np.array([2.0]))
+    assert st["u_i"][0] == pytest.approx(0.05)
+    _, st = probe.predict(obs[None], state=st, episode_start=np.array([False]))
+    assert st["u_i"][0] == pytest.approx(0.05)
+    probe.scale_integrator(st, np.array([1e6]))  # far above the demand: the level stops below the cap
+    _, st = probe.predict(obs[None], state=st, episode_start=np.array([False]))
+    assert st["u_i"][0] <= st["cap"][0] and st["u_i"][0] > 0.5 * st["cap"][0]
+    probe.scale_integrator(st, np.array([1e-9]))  # and never below u_min
+    _, st = probe.predict(obs[None], state=st, episode_start=np.array([False]))
+    assert st["u_i"][0] == pytest.approx(probe.u_min)
+    _, st = probe.predict(obs[None], state=st, episode_start=np.array([True]))  # an episode start restarts
+    assert st["u_i"][0] == pytest.approx(0.025)
+
+
+def test_the_slope_estimate_and_the_runaway_signals_follow_the_truth():
+    """Left of the peak (a tenth of the peak torque on dry rail) the slope estimate is far above the PI's
+    set-point 0.6 and nothing signals a slip; above the peak the wheel runs away and the probe shows it (the
+    slip flag or the drift) within a second of the torque step, before the creepage has passed 0.3."""
+    env = make_env("dry")
+    probe = DitherProbe.from_env(env)
+    peak_nm = None
+    r = run(probe, env, 200, level=0.1)
+    info = r["info"][-1]
+    peak_nm = info["peak_force_n"] / probe.s.force_per_torque
+    assert info["creepage"] < info["peak_creepage"]
+    assert r["f"][-1][FEATURES.index("window_clean")] == 1.0
+    assert np.median(r["f"][100:, FEATURES.index("slope_over_target")]) > 3.0
+    assert not r["f"][60:, FEATURES.index("slipping")].any()
+    over = 1.3 * peak_nm / probe.s.t_max
+    r2 = run(probe, env, 150, level=min(over, 0.95))
+    creep = np.array([i["creepage"] for i in r2["info"]])
+    past = creep > np.array([i["peak_creepage"] for i in r2["info"]])
+    assert past.any()
+    k_past = int(np.argmax(past))
+    signal = (r2["f"][:, FEATURES.index("slipping")] > 0) | (r2["f"][:, FEATURES.index("drift_rel")] > 0.1)
+    k_sig = int(np.argmax(signal[k_past:])) + k_past
+    assert signal[k_past:].any() and k_sig - k_past < 100 and creep[k_sig] < 0.3
+
+
+def test_bad_settings_are_refused_by_name():
+    env = make_env()
+    with pytest.raises(ValueError, match="u_start"):
+        DitherProbe.from_env(env, u_start=0.0)
+    with pytest.raises(ValueError, match="u_min"):
+        DitherProbe.from_env(env, u_start=0.02, u_min=0.03)
+
+
+def test_the_scratch_composition_is_a_gymnasium_env_whose_zero_action_holds_the_torque():
+    env = gym.make(railgym.ENV_ID, preset="traction", scenario="dry")
+    wrapped = ResidualWrapper(env, {"base": "dither_probe", "scale": 0.25, "climb_range": 20.0, "features": True})
+    check_env(wrapped, skip_render_check=True)
+    obs, _ = wrapped.reset(seed=1)
+    assert obs.shape == (env.observation_space.shape[0] + 1 + len(FEATURES),)
+    for _ in range(100):
+        obs, *_ = wrapped.step(np.zeros(2, dtype=np.float32))
+    assert wrapped._state["u_i"][0] == pytest.approx(0.025)
+    for _ in range(10):  # the climb action at +1: x exp(20 x 0.01) per step
+        obs, *_ = wrapped.step(np.array([0.0, 1.0], dtype=np.float32))
+    assert wrapped._state["u_i"][0] == pytest.approx(0.025 * np.exp(2.0), rel=1e-9)
