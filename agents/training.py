@@ -10,7 +10,9 @@ Hyperparameters come from ``agents/hyperparams/<algo>.yml`` (or ``--hyperparams-
 ``<env id>:<recipe>``; ``--recipe`` picks the entry (default: the file's first) and ``--hyperparams
 key:value`` overrides single entries. Recipes: ``residual`` (PPO on top of the sensorless PI, whose
 set-point it supervises: agents/residual.py), ``plain`` (the network's output is the torque command over
-the whole range) and ``scratch`` (no base controller, the ``log_rate`` action design).
+the whole range), ``scratch`` (no base controller, the ``log_rate`` action design) and ``scratch_probe``
+(no control law: the policy drives the log torque around the drive's dither and slope measurement,
+agents/dither_probe.py).
 
 ``--n-timesteps`` is rounded *up* to whole rollouts (PPO: ``n_steps x n_envs``; SAC/TD3: ``train_freq x
 n_envs``), because SB3 only stops between rollouts: the run says so when it starts, stops at exactly the
@@ -300,7 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
                     f"{', '.join(a for a in CONTRIB_ALGOS if a not in avail) or 'none'} need sb3-contrib); "
                     "default ppo")
     ap.add_argument("--recipe", default=None, help="hyperparameter entry <env>:<recipe> (ppo: residual, plain, "
-                    "scratch; default: the file's first)")
+                    "scratch, scratch_probe; default: the file's first)")
     ap.add_argument("--env", default=ENV_ID)
     ap.add_argument("--env-kwargs", nargs="*", help="env options as key:value (YAML values)")
     ap.add_argument("--hyperparams", nargs="*", help="hyperparameter overrides as key:value (YAML values)")

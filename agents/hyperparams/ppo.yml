@@ -87,6 +87,17 @@ railgym/ReAdhesion-v0:scratch:
 # estimate, the slip flag and the slow-runaway signal the sensorless PI would see, and decides everything.
 railgym/ReAdhesion-v0:scratch_probe:
   <<: *ppo
+  env_kwargs:
+    preset: traction
+    scenario: random
+    history: 4
+    reward:
+      past_peak: 2.5
+      creep: 2.0
+    # No runaway termination in training: with it, a policy past the peak does better by running away to
+    # the limit (-10 once) than by the recovery's seconds of past-peak penalties, and never learns to come
+    # back (measured: 14-50 % of the validation time past the peak at 0.4-1M steps; 0-10 % without).
+    max_creepage: null
   residual:
     base: dither_probe
     scale: 0.25

@@ -101,6 +101,31 @@ def test_plain_recipe_trains_without_a_base_and_the_policy_loads(tmp_path):
     assert np.all(np.abs(ep.trace["torque_cmd_nm"]) <= env.core.t_max)
 
 
+def test_scratch_probe_recipe_trains_on_the_probe_and_the_policy_loads(tmp_path):
+    """The scratch_probe recipe: the policy drives the dither probe's level (no control law inside), its
+    json names the probe as the base, and the registry rebuilds the composition for evaluation."""
+    run_dir = tmp_path / "run"
+    p = run(["--recipe", "scratch_probe", "--n-timesteps", "256", "--n-envs", "2", "--run-dir", str(run_dir),
+             "--no-progress", "--eval-freq", "0", "--hyperparams", "n_steps:128", "batch_size:64", "n_epochs:1"],
+            tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    from agents.dither_probe import DitherProbe
+    from agents.registry import env_kwargs_for, make_controller
+    from agents.residual import ResidualPolicy
+    from railgym.envs.readhesion import ReAdhesionEnv
+    from railgym.evaluation import run_episode
+
+    meta = json.loads((run_dir / "policy.json").read_text())
+    assert meta["residual"]["base"] == "dither_probe" and meta["residual"]["climb_range"] == 20.0
+    assert meta["env_kwargs"]["max_creepage"] is None  # trained without the runaway termination
+    env = ReAdhesionEnv(scenario="dry", **env_kwargs_for("rl_scratch", run_dir))
+    pol = make_controller("rl_scratch", env, policy=run_dir)
+    assert isinstance(pol, ResidualPolicy) and isinstance(pol.base, DitherProbe)
+    ep = run_episode(pol, env, seed=0, max_steps=50)
+    assert ep.trace["torque_cmd_nm"].size == 50
+    assert np.all(np.abs(ep.trace["torque_cmd_nm"]) <= env.core.t_max)
+
+
 def test_recipes_rounding_and_bad_options():
     r, hp = load_hyperparams("ppo", "railgym/ReAdhesion-v0", None, {})
     assert r == "residual" and hp["residual"]["base"] == "sensorless_pi"
