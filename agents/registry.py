@@ -113,12 +113,13 @@ def env_kwargs_for(name: str, policy: Path | None = None) -> dict:
     return dict(_spec(name).env_kwargs)
 
 
-def _spec(name: str) -> ControllerSpec:
-    if name in BASES:
+def _spec(name: str, bases: bool = False) -> ControllerSpec:
+    """The registry entry ``name``; with ``bases``, a residual base (:data:`BASES`) too."""
+    if bases and name in BASES:
         return BASES[name]
     if name not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {tuple(CONTROLLERS)} (or a residual base, one of "
-                         f"{tuple(BASES)}), got {name!r}")
+        extra = f" (or a residual base, one of {tuple(BASES)})" if bases else ""
+        raise ValueError(f"controller must be one of {tuple(CONTROLLERS)}{extra}, got {name!r}")
     return CONTROLLERS[name]
 
 
@@ -126,9 +127,10 @@ def make_controller(name: str, env, policy: Path | None = None):
     """Build controller ``name`` for ``env`` (its constants are read at construction).
 
     ``policy``: for a policy entry (``rl_residual``, ``rl_scratch``), the prefix or run folder of a saved
-    policy to load instead of the shipped one (agents/policies/).
+    policy to load instead of the shipped one (agents/policies/). ``name`` may also be a residual base
+    (:data:`BASES`), which the benchmark never lists.
     """
-    spec = _spec(name)
+    spec = _spec(name, bases=True)
     if is_policy(name):
         from agents.rl import SB3Policy
 

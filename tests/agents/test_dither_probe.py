@@ -58,8 +58,8 @@ def test_scale_integrator_moves_the_level_within_its_limits():
     _, st = probe.predict(obs[None], state=st, episode_start=np.array([False]))
     assert st["u_i"][0] == pytest.approx(0.05)
     probe.scale_integrator(st, np.array([1e6]))  # far above the demand: the level stops below the cap
-    _, st = probe.predict(obs[None], state=st, episode_start=np.array([False]))
-    assert st["u_i"][0] <= st["cap"][0] and st["u_i"][0] > 0.5 * st["cap"][0]
+    a, st = probe.predict(obs[None], state=st, episode_start=np.array([False]))
+    assert st["u_i"][0] == pytest.approx(st["cap"][0] - st["d"][0]) and a[0, 0] <= st["cap"][0] + 1e-7
     probe.scale_integrator(st, np.array([1e-9]))  # and never below u_min
     _, st = probe.predict(obs[None], state=st, episode_start=np.array([False]))
     assert st["u_i"][0] == pytest.approx(probe.u_min)
@@ -73,7 +73,6 @@ def test_the_slope_estimate_and_the_runaway_signals_follow_the_truth():
     slip flag or the drift) within a second of the torque step, before the creepage has passed 0.3."""
     env = make_env("dry")
     probe = DitherProbe.from_env(env)
-    peak_nm = None
     r = run(probe, env, 200, level=0.1)
     info = r["info"][-1]
     peak_nm = info["peak_force_n"] / probe.s.force_per_torque
@@ -90,6 +89,15 @@ def test_the_slope_estimate_and_the_runaway_signals_follow_the_truth():
     signal = (r2["f"][:, FEATURES.index("slipping")] > 0) | (r2["f"][:, FEATURES.index("drift_rel")] > 0.1)
     k_sig = int(np.argmax(signal[k_past:])) + k_past
     assert signal[k_past:].any() and k_sig - k_past < 100 and creep[k_sig] < 0.3
+
+
+def test_the_probe_is_a_base_not_a_benchmark_controller():
+    from agents.registry import controller_names, factory, make_controller
+
+    assert "dither_probe" not in controller_names()
+    with pytest.raises(ValueError, match="controller must be one of"):
+        factory("dither_probe")
+    assert isinstance(make_controller("dither_probe", make_env()), DitherProbe)
 
 
 def test_bad_settings_are_refused_by_name():
