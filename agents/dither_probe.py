@@ -16,21 +16,29 @@ With :mod:`agents.residual`'s ``climb_range`` the policy's action is the change 
 torque residual a multiplicative correction of the step's torque: the network's output is the torque
 command, and no controller is inside.
 
-:meth:`features` (the policy's extra observation, ``(n, 6)``): the slope estimate over the PI's nominal
-set-point 0.6 (clipped to [-5, 20]), whether the estimate's window holds a clean dither period, the slip
-detector's flag, the mean excess torque ``J_eqv dw/dt`` over the last dither period relative to the torque
-(clipped to [-2, 2]; a slow runaway past the peak), ``ln(u / cap)`` (clipped to [-8, 0]: how far the
-level is below the demand) and the dither's amplitude relative to the level.
+:meth:`features` (the policy's extra observation, ``(n, 7)``, :data:`FEATURES`): the slope estimate over
+the PI's nominal set-point 0.6 (clipped to [-5, 20]); whether the estimate's window is clean (a whole
+dither period since the episode start or since the command last hit the demand cap); the change of
+``ln u`` over that window (clipped to [-3, 3]: the slope estimate is that of a moving operating point when
+it is large); the slip detector's flag; the mean excess torque ``J_eqv dw/dt`` over the last dither period
+relative to the torque (clipped to [-2, 2]; a slow runaway past the peak); ``ln(u / cap)`` (clipped to
+[-8, 0]: how far the level is below the demand); and the dither's amplitude relative to the level.
+
+The slip detector's allowance for torque steps is built from the torque the env *applied* (the
+observation's previous action), not from the probe's own output, so the steps of the policy's torque
+correction do not read as slips; its noise estimate is updated only on steps whose torque change is the
+dither's.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from agents._common import Scales, as_batch, batch_state
+from agents._common import PREV_ACTION, Scales, as_batch, batch_state
 from agents.sensorless_pi import NORMAL, DitherParams, SensorlessPI, _check
 
-FEATURES = ("slope_over_target", "window_clean", "slipping", "drift_rel", "log_level_over_cap", "dither_rel")
+FEATURES = ("slope_over_target", "window_clean", "level_change", "slipping", "drift_rel", "log_level_over_cap",
+            "dither_rel")
 
 
 class DitherProbe:
@@ -68,14 +76,17 @@ class DitherProbe:
         st["drift"] = np.zeros(n)
         st["slipping"] = np.zeros(n, dtype=bool)
         st["d"] = np.zeros(n)
+        st["applied_prev"] = np.zeros(n)
+        st["buf_lu"] = np.full((n, self._m.n_win), np.log(self.u_start))
+        st["level_change"] = np.zeros(n)
         return st
 
     def features(self, state) -> np.ndarray:
-        """The measurement's signals, ``(n, 6)`` (:data:`FEATURES`; see the module docstring)."""
+        """The measurement's signals, ``(n, 7)`` (:data:`FEATURES`; see the module docstring)."""
         s0 = self._m.slope.target
         level = np.log(np.maximum(state["u_i"], 1e-9) / np.maximum(state["cap"], 1e-9))
         return np.stack([np.clip(state["slope"] / s0, -5.0, 20.0), state["clean"] >= self._m.n_win,
-                         state["slipping"], np.clip(state["drift"], -2.0, 2.0), np.clip(level, -8.0, 0.0),
+                         np.clip(state["level_change"], -3.0, 3.0), state["slipping"], np.clip(state["drift"], -2.0, 2.0), np.clip(level, -8.0, 0.0),
                          state["d"] / np.maximum(state["u_i"], 1e-9)], axis=1).astype(np.float32)
 
     def scale_integrator(self, state, factor) -> None:
@@ -89,14 +100,27 @@ class DitherProbe:
         o = as_batch(obs, s.obs_dim)
         st, reset = batch_state(state, o.shape[0], episode_start, self._init)
         k, mode = st["k"], st["mode"]
+        # The allowance for the torque step the env applied over the last step (whoever made it), as the
+        # PI's for its own output steps; the dither's allowance from the last step's amplitude.
+        applied = o[:, PREV_ACTION].astype(np.float64)
+        applied_prev = np.where(reset, applied, st["applied_prev"])
+        st["allow"] = m.detector.next_allow(st["allow"], applied, applied_prev,
+                                            m.recovery.allow_dither * st["d"] * s.t_max)
         x, clean = m._measure(o, st, reset, mode)
-        u, u_i, clean, d = m._output(x, st, st["u_i"].copy(), mode, clean, k)
+        level = np.clip(st["u_i"], self.u_min, np.maximum(x.cap, self.u_min))  # the dither follows the level
+        u, u_i, clean, d = m._output(x, st, level, mode, clean, k)
         drift_nm = s.j_eqv * st["buf_w"].sum(axis=1) / (m.n_win * s.dt)
         drift = np.where(x.full, drift_nm / np.maximum(np.abs(x.applied), self.drift_floor_nm), 0.0)
-        steady = ~x.slipping & ~reset
+        slot = k % m.n_win
+        rows = np.arange(u_i.size)
+        lu = np.log(u_i)
+        level_change = lu - st["buf_lu"][rows, slot]  # over the last dither period
+        st["buf_lu"][rows, slot] = lu
+        step_nm = np.abs(applied - applied_prev) * s.t_max
+        dither_step = 0.2 * st["d"] * s.t_max + 2.0  # the largest step of the dither (2 pi / n_win of it) + slack
+        steady = ~x.slipping & ~reset & (step_nm <= dither_step)
         noise = m.detector.next_noise(st["noise"], x.a, st["a_prev"], steady)
-        allow = m.detector.next_allow(st["allow"], u, st["u_prev"], m.recovery.allow_dither * d * s.t_max)
         st.update(k=k + 1, u_i=u_i, u_prev=u, w_prev=x.w, f_prev=x.f, a_prev=x.a, t_load_prev=x.t_load,
-                  clean=clean, dither=x.dither, slope=x.slope, allow=allow, noise=noise, cap=np.maximum(x.cap, 1e-9),
-                  drift=drift, slipping=x.slipping, d=d)
+                  clean=clean, dither=x.dither, slope=x.slope, noise=noise, cap=np.maximum(x.cap, 1e-9),
+                  drift=drift, slipping=x.slipping, d=d, applied_prev=applied, level_change=level_change)
         return u.astype(np.float32)[:, None], st

@@ -120,3 +120,22 @@ def test_the_scratch_composition_is_a_gymnasium_env_whose_zero_action_holds_the_
     for _ in range(10):  # the climb action at +1: x exp(20 x 0.01) per step
         obs, *_ = wrapped.step(np.array([0.0, 1.0], dtype=np.float32))
     assert wrapped._state["u_i"][0] == pytest.approx(0.025 * np.exp(2.0), rel=1e-9)
+
+
+def test_a_jittering_torque_correction_is_not_read_as_a_slip():
+    """The slip allowance comes from the torque the env applied: a policy's random +-25 % corrections on
+    the stable side raise (almost) no slip flag, and the window shows how far the level moved."""
+    env = gym.make(railgym.ENV_ID, preset="traction", scenario="dry", max_creepage=None)
+    wrapped = ResidualWrapper(env, {"base": "dither_probe", "scale": 0.25, "climb_range": 20.0, "features": True})
+    obs, _ = wrapped.reset(seed=2)
+    for _ in range(10):  # x e^2 in 10 steps
+        obs, *_ = wrapped.step(np.array([0.0, 1.0], dtype=np.float32))
+    i_change = -len(FEATURES) + FEATURES.index("level_change")
+    assert obs[i_change] == pytest.approx(2.0, rel=1e-6)
+    rng = np.random.default_rng(0)
+    flags, past = 0, 0
+    for _ in range(300):
+        obs, _, _, _, info = wrapped.step(np.array([rng.uniform(-1, 1), 0.0], dtype=np.float32))
+        flags += bool(obs[-len(FEATURES) + FEATURES.index("slipping")])
+        past += info["creepage"] > info["peak_creepage"]
+    assert past == 0 and flags <= 6, (flags, past)
