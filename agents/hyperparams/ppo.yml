@@ -74,7 +74,7 @@ railgym/ReAdhesion-v0:scratch:
       creep: 2.0
       # The rate action's exploration noise would cost 0.5 x (a_k - a_k-1)^2 per step at the default.
       torque_rate: 0.1
-  # the shape the shipped rl_scratch policy was trained with
+  # the shape the policy shipped as rl_scratch until the scratch_probe recipe was trained with
   n_envs: 8
   n_steps: 1024
   n_timesteps: !!float 2e6
@@ -91,13 +91,22 @@ railgym/ReAdhesion-v0:scratch_probe:
     preset: traction
     scenario: random
     history: 4
+    # Past-peak weights 5 / 3 (random:100000-100023, checkpoints every 0.2M): at 2.5 / 2.0 the two seeds of
+    # five that learned ran 5-28 % of the time past the peak, at 4 / 2.5 (one of two) 3.7-17 %, at 5 / 3
+    # (one of two) 1.1-15 %, its 0.8M checkpoint 0.72 at 1.9 % (shipped as rl_scratch).
     reward:
-      past_peak: 2.5
-      creep: 2.0
+      past_peak: 5.0
+      creep: 3.0
     # No runaway termination in training: with it, a policy past the peak does better by running away to
     # the limit (-10 once) than by the recovery's seconds of past-peak penalties, and never learns to come
     # back (measured: 14-50 % of the validation time past the peak at 0.4-1M steps; 0-10 % without).
     max_creepage: null
+  # The climb action must explore the torque level: at the residual's std of 0.135 (log_std -2) two of five
+  # seeds never left the start torque; at a climb range of 5 /s instead of 20 neither of two did.
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.0
+    activation_fn: tanh
   residual:
     base: dither_probe
     scale: 0.25

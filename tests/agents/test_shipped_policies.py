@@ -33,8 +33,10 @@ def test_shipped_policy_loads_and_runs_an_episode(name):
     np.testing.assert_array_equal(ep2.trace["torque_cmd_nm"], torque)
 
 
-def test_the_residual_policy_is_a_residual_on_the_pi_and_scratch_has_no_base():
+def test_the_residual_policy_is_a_residual_on_the_pi_and_scratch_has_no_control_law():
     res = json.loads(policy_files(SHIPPED_POLICIES["rl_residual"])[2].read_text())
     scr = json.loads(policy_files(SHIPPED_POLICIES["rl_scratch"])[2].read_text())
     assert res["residual"]["base"] == "sensorless_pi" and len(res["trained_with"]["seeds_on_validation"]) == 5
-    assert scr["residual"] is None and scr["env_kwargs"]["action"] == "log_rate"
+    # from scratch: the policy drives the dither probe's torque level (no controller inside)
+    assert scr["residual"]["base"] == "dither_probe" and scr["residual"]["climb_range"] > 0
+    assert "action" not in scr["env_kwargs"]
