@@ -93,7 +93,7 @@ railgym/ReAdhesion-v0:scratch_probe:
     history: 4
     # Past-peak weights 5 / 3 (random:100000-100023, checkpoints every 0.2M): at 2.5 / 2.0 the two seeds of
     # five that learned ran 5-28 % of the time past the peak, at 4 / 2.5 (one of two) 3.7-17 %, at 5 / 3
-    # (one of two) 1.1-15 %, its 0.8M checkpoint 0.72 at 1.9 % (shipped as rl_scratch).
+    # (three of five learned) 1.1-15 %, seed 0's 0.8M checkpoint 0.72 at 1.9 % (shipped as rl_scratch).
     reward:
       past_peak: 5.0
       creep: 3.0
