@@ -86,7 +86,8 @@ class DitherProbe:
         s0 = self._m.slope.target
         level = np.log(np.maximum(state["u_i"], 1e-9) / np.maximum(state["cap"], 1e-9))
         return np.stack([np.clip(state["slope"] / s0, -5.0, 20.0), state["clean"] >= self._m.n_win,
-                         np.clip(state["level_change"], -3.0, 3.0), state["slipping"], np.clip(state["drift"], -2.0, 2.0), np.clip(level, -8.0, 0.0),
+                         np.clip(state["level_change"], -3.0, 3.0), state["slipping"],
+                         np.clip(state["drift"], -2.0, 2.0), np.clip(level, -8.0, 0.0),
                          state["d"] / np.maximum(state["u_i"], 1e-9)], axis=1).astype(np.float32)
 
     def scale_integrator(self, state, factor) -> None:

@@ -7,7 +7,7 @@
 | sensorless_pi | re-adhesion PI on the estimator's outputs only | - |
 | pattern | torque cut and re-application on slip detection | - |
 | rl_residual | shipped policy: PPO supervising the sensorless PI (agents/policies/rl_residual.*) | its .json |
-| rl_scratch | shipped policy: PPO from scratch, driving the dither probe's torque level (agents/policies/rl_scratch.*) | its .json |
+| rl_scratch | shipped policy: PPO from scratch on the dither probe's level (agents/policies/rl_scratch.*) | its .json |
 | adaptive_creep | creep PI whose target seeks the adhesion peak (ground-speed sensor) | ``ground_speed_sensor=True`` |
 | oracle_ceiling | privileged: creep PI on the true creepage, target a fraction of the true peak | ``privileged=True`` |
 
