@@ -80,50 +80,45 @@ def test_train_and_resume(tmp_path):
     assert out.with_suffix(".zip").is_file() and (out.parent / "policy_vecnormalize.pkl").is_file()
 
 
-def test_plain_recipe_trains_without_a_base_and_the_policy_loads(tmp_path):
+def _train_tiny_and_run(recipe, policy_name, tmp_path):
+    """Train ``recipe`` for two tiny rollouts; its policy.json, and the controller the registry builds from
+    the run (as ``policy_name``) after a 50-step episode on dry rail, whose torque stays in range."""
     run_dir = tmp_path / "run"
-    p = run(["--recipe", "plain", "--n-timesteps", "256", "--n-envs", "2", "--run-dir", str(run_dir),
+    p = run(["--recipe", recipe, "--n-timesteps", "256", "--n-envs", "2", "--run-dir", str(run_dir),
              "--no-progress", "--eval-freq", "0", "--hyperparams", "n_steps:128", "batch_size:64", "n_epochs:1"],
             tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
     from agents.registry import env_kwargs_for, make_controller
-    from agents.rl import SB3Policy
     from railgym.envs.readhesion import ReAdhesionEnv
     from railgym.evaluation import run_episode
 
     meta = json.loads((run_dir / "policy.json").read_text())
-    assert meta["algo"] == "ppo" and meta["residual"] is None
-    env = ReAdhesionEnv(scenario="dry", **env_kwargs_for("rl_residual", run_dir))
-    pol = make_controller("rl_residual", env, policy=run_dir)
-    assert isinstance(pol, SB3Policy)
+    env = ReAdhesionEnv(scenario="dry", **env_kwargs_for(policy_name, run_dir))
+    pol = make_controller(policy_name, env, policy=run_dir)
     ep = run_episode(pol, env, seed=0, max_steps=50)
     assert ep.trace["torque_cmd_nm"].size == 50
     assert np.all(np.abs(ep.trace["torque_cmd_nm"]) <= env.core.t_max)
+    return meta, pol
+
+
+def test_plain_recipe_trains_without_a_base_and_the_policy_loads(tmp_path):
+    from agents.rl import SB3Policy
+
+    meta, pol = _train_tiny_and_run("plain", "rl_residual", tmp_path)
+    assert meta["algo"] == "ppo" and meta["residual"] is None
+    assert isinstance(pol, SB3Policy)
 
 
 def test_scratch_probe_recipe_trains_on_the_probe_and_the_policy_loads(tmp_path):
     """The scratch_probe recipe: the policy drives the dither probe's level (no control law inside), its
     json names the probe as the base, and the registry rebuilds the composition for evaluation."""
-    run_dir = tmp_path / "run"
-    p = run(["--recipe", "scratch_probe", "--n-timesteps", "256", "--n-envs", "2", "--run-dir", str(run_dir),
-             "--no-progress", "--eval-freq", "0", "--hyperparams", "n_steps:128", "batch_size:64", "n_epochs:1"],
-            tmp_path)
-    assert p.returncode == 0, p.stderr[-3000:]
     from agents.dither_probe import DitherProbe
-    from agents.registry import env_kwargs_for, make_controller
     from agents.residual import ResidualPolicy
-    from railgym.envs.readhesion import ReAdhesionEnv
-    from railgym.evaluation import run_episode
 
-    meta = json.loads((run_dir / "policy.json").read_text())
+    meta, pol = _train_tiny_and_run("scratch_probe", "rl_scratch", tmp_path)
     assert meta["residual"]["base"] == "dither_probe" and meta["residual"]["climb_range"] == 20.0
     assert meta["env_kwargs"]["max_creepage"] is None  # trained without the runaway termination
-    env = ReAdhesionEnv(scenario="dry", **env_kwargs_for("rl_scratch", run_dir))
-    pol = make_controller("rl_scratch", env, policy=run_dir)
     assert isinstance(pol, ResidualPolicy) and isinstance(pol.base, DitherProbe)
-    ep = run_episode(pol, env, seed=0, max_steps=50)
-    assert ep.trace["torque_cmd_nm"].size == 50
-    assert np.all(np.abs(ep.trace["torque_cmd_nm"]) <= env.core.t_max)
 
 
 def test_recipes_rounding_and_bad_options():
