@@ -172,6 +172,10 @@ class AdaptiveCreep:
                 "lw": z.copy(), "lm": z.copy(), "noise_var": np.full(n, V_NOISE_START ** 2),
                 "elasticity": np.full(n, np.nan), "target": np.full(n, np.exp(self.ln_start))}
 
+    def _ln_target(self, frac, xi_low, ln_lo):
+        """``ln(frac xi_low)``, kept within ``[ln_lo, ln_max]``."""
+        return np.log(np.clip(frac * xi_low, np.exp(ln_lo), np.exp(self.ln_max)))
+
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         s = self.s
         o = as_batch(obs, s.obs_dim)
@@ -188,9 +192,9 @@ class AdaptiveCreep:
 
         # The creep targets at the start, after a slip and at least, scaled with the lowest rail's peak creepage.
         xi_low = self.xi_peak_low / np.sqrt(v_abs)
-        ln_start = np.log(np.clip(self.f_start * xi_low, np.exp(self.ln_start), np.exp(self.ln_max)))
-        ln_restart = np.log(np.clip(self.f_restart * xi_low, np.exp(self.ln_restart), np.exp(self.ln_max)))
-        ln_floor = np.log(np.clip(self.f_min * xi_low, np.exp(self.ln_min), np.exp(self.ln_max)))
+        ln_start = self._ln_target(self.f_start, xi_low, self.ln_start)
+        ln_restart = self._ln_target(self.f_restart, xi_low, self.ln_restart)
+        ln_floor = self._ln_target(self.f_min, xi_low, self.ln_min)
         st["ln_xc"] = np.where(reset, ln_start, st["ln_xc"])
 
         # Elasticity from the last dither period: the differences of the wheel's surface speed over the

@@ -110,8 +110,7 @@ class DitherProbe:
         x, clean = m._measure(o, st, reset, mode)
         level = np.clip(st["u_i"], self.u_min, np.maximum(x.cap, self.u_min))  # the dither follows the level
         u, u_i, clean, d = m._output(x, st, level, mode, clean, k)
-        drift_nm = s.j_eqv * st["buf_w"].sum(axis=1) / (m.n_win * s.dt)
-        drift = np.where(x.full, drift_nm / np.maximum(np.abs(x.applied), self.drift_floor_nm), 0.0)
+        drift = np.where(x.full, m._drift_nm(st) / np.maximum(np.abs(x.applied), self.drift_floor_nm), 0.0)
         slot = k % m.n_win
         rows = np.arange(u_i.size)
         lu = np.log(u_i)

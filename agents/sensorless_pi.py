@@ -293,6 +293,11 @@ class SensorlessPI:
         stiff = k_low * to_slope > p.stiff_factor * self.slope.target
         return np.where(stiff, k_low, k_re) * to_slope, w_amp
 
+    def _drift_nm(self, st) -> np.ndarray:
+        """The excess torque ``J_eqv dw/dt`` averaged over the last dither period [N m]: a slow runaway past
+        the peak shows as a persistent excess (the dither cancels over a whole period; noise ~3 N m)."""
+        return self.s.j_eqv * st["buf_w"].sum(axis=1) / (self.n_win * self.s.dt)
+
     def _measure(self, o, st, reset, mode) -> tuple[_Step, np.ndarray]:
         """Scale the observation, estimate the slope, adapt the dither, run the slip detector. Returns the
         step's signals and the clean-window counter."""
@@ -348,9 +353,7 @@ class SensorlessPI:
         u_i = np.where(normal, u_i * np.exp(np.where(x.full, rate, p.blind_rate) * s.dt), u_i)
         far = normal & x.full & (x.slope > self.ramp.enter * p.target) & (u_i < x.cap - x.dither / s.t_max)
         mode = np.where(far, RAMP, mode)
-        # a slow runaway past the peak: the mean acceleration over the last dither period (the dither
-        # cancels over a whole period; noise ~3 N m) shows a persistent excess torque.
-        drift_nm = s.j_eqv * st["buf_w"].sum(axis=1) / (self.n_win * s.dt)
+        drift_nm = self._drift_nm(st)
         drifting = x.full & (drift_nm > np.maximum(rc.drift_rel * np.abs(x.applied), rc.drift_nm))
         return u_i, mode, normal & (x.slipping | drifting)
 
