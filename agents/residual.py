@@ -24,7 +24,11 @@ integrated torque (in its slope loop only) is multiplied by
 
 so the policy can climb to newly available adhesion faster than the PI's own integral action (0.1-1.25
 /s in the log domain), or back off sooner; unlike the torque residual, the change persists.
-``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its slope estimate and
+``start_spread`` > 0 (training only: ``ResidualVecEnv`` applies it, the evaluation policy and the
+Gymnasium wrappers do not) gives *exploring starts*: at each episode start the base's level is multiplied
+by ``exp(U(0, start_spread))``, drawn from the wrapper's seeded generator, so that a policy that drives
+the level sees, from its first rollouts on, operating points up to the adhesion peak and past it, not only
+the start torque. ``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its slope estimate and
 mode) to the policy's observation. ``ResidualVecEnv`` wraps an SB3 ``VecEnv`` for training
 (train.py's ``residual`` hyperparameter); ``ResidualPolicy`` is the same composition behind the predictor
 protocol for evaluation. ``ResidualWrapper`` (a ``gymnasium.Wrapper``) and ``ResidualVectorWrapper`` (a
@@ -49,7 +53,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorWrapper
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-RESIDUAL_KEYS = ("base", "scale", "target_range", "features", "climb_range")
+RESIDUAL_KEYS = ("base", "scale", "target_range", "features", "climb_range", "start_spread")
 
 
 @dataclass(frozen=True)
@@ -62,6 +66,7 @@ class ResidualSpec:
     target_range: float = 0.0  # log2 range of the set-point supervision (0: torque residual only)
     features: bool = False  # append the base's internal signals to the policy's observation
     climb_range: float = 0.0  # [1/s] largest rate of the integrator action (0: none)
+    start_spread: float = 0.0  # training only: exploring starts, the base's level x exp(U(0, start_spread))
 
     def __post_init__(self) -> None:
         if not 0.0 < float(self.scale) <= 1.0:
@@ -72,6 +77,9 @@ class ResidualSpec:
         if not 0.0 <= float(self.climb_range) <= 20.0:
             raise ValueError(f"residual climb_range must be in [0, 20] (1/s, the integrator action's largest "
                              f"rate), got {self.climb_range}")
+        if not 0.0 <= float(self.start_spread) <= 5.0:
+            raise ValueError(f"residual start_spread must be in [0, 5] (the log of the largest factor on the base's "
+                             f"start level), got {self.start_spread}")
 
     @classmethod
     def from_dict(cls, d: dict) -> ResidualSpec:
@@ -82,7 +90,8 @@ class ResidualSpec:
             raise ValueError("residual: 'base' (a controller name) is required")
         return cls(base=str(d["base"]), scale=float(d.get("scale", 0.5)),
                    target_range=float(d.get("target_range", 0.0)), features=bool(d.get("features", False)),
-                   climb_range=float(d.get("climb_range", 0.0)))
+                   climb_range=float(d.get("climb_range", 0.0)),
+                   start_spread=float(d.get("start_spread", 0.0)))
 
     @property
     def action_dim(self) -> int:
@@ -97,9 +106,10 @@ class ResidualSpec:
         if self.target_range > 0.0 and not hasattr(base, "slope_target"):
             raise ValueError(f"residual target_range needs a base with a set-point (slope_target); "
                              f"{self.base!r} has none")
-        if self.climb_range > 0.0 and not hasattr(base, "scale_integrator"):
-            raise ValueError(f"residual climb_range needs a base with an integrator (scale_integrator); "
-                             f"{self.base!r} has none")
+        for key in ("climb_range", "start_spread"):
+            if getattr(self, key) > 0.0 and not hasattr(base, "scale_integrator"):
+                raise ValueError(f"residual {key} needs a base with an integrator (scale_integrator); "
+                                 f"{self.base!r} has none")
         if self.features and not hasattr(base, "features"):
             raise ValueError(f"residual features needs a base with features(state); {self.base!r} has none")
 
@@ -250,27 +260,42 @@ class ResidualVectorWrapper(VectorWrapper):
 class ResidualVecEnv(VecEnvWrapper):
     """SB3 ``VecEnv`` wrapper: the agent's action is the residual on ``base``'s action (+ its set-point)."""
 
-    def __init__(self, venv, base, spec: ResidualSpec | float):
+    def __init__(self, venv, base, spec: ResidualSpec | float, seed: int | None = None):
         spec = as_spec(base, spec)
         self.comp = _Composition(base, spec)
-        self.base, self.scale = base, spec.scale
+        self.base, self.scale, self.spec = base, spec.scale, spec
         super().__init__(venv, observation_space=_augmented_space(venv.observation_space, self.comp.extra_dims(1)),
                          action_space=spaces.Box(-1.0, 1.0, (spec.action_dim,), np.float32))
         self._state = None
         self._base_action = np.zeros((venv.num_envs, 1), dtype=np.float32)
+        # The exploring starts' draws (start_spread): a stream of their own, apart from the envs' (seed + i).
+        self._rng = np.random.default_rng(None if seed is None else [int(seed), 0x5EED])
 
     def get_wrapper_state(self) -> dict:
-        """What this wrapper holds between steps (the base controller's per-env state and last action):
-        saved in training checkpoints so that a resumed run continues the same episodes."""
-        return {"state": self._state, "base_action": self._base_action}
+        """What this wrapper holds between steps (the base controller's per-env state and last action, the
+        exploring starts' generator): saved in training checkpoints so that a resumed run continues the same
+        episodes."""
+        return {"state": self._state, "base_action": self._base_action, "rng": self._rng.bit_generator.state}
 
     def set_wrapper_state(self, state: dict) -> None:
         self._state, self._base_action = state["state"], state["base_action"]
+        if "rng" in state:
+            self._rng.bit_generator.state = state["rng"]
+
+    def _explore(self, started: np.ndarray) -> None:
+        """Exploring starts: the level of the envs whose episode starts x exp(U(0, start_spread)), from the
+        base's next step on."""
+        started = np.asarray(started, dtype=bool)
+        if self.spec.start_spread > 0.0 and started.any():
+            factor = np.ones(self.num_envs)
+            factor[started] = np.exp(self._rng.uniform(0.0, self.spec.start_spread, int(started.sum())))
+            self.base.scale_integrator(self._state, factor)
 
     def reset(self):
         obs = self.venv.reset()
         start = np.ones(self.num_envs, dtype=bool)
         self._base_action, self._state, aug = self.comp.observe(obs, None, start)
+        self._explore(start)
         return aug
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -290,6 +315,7 @@ class ResidualVecEnv(VecEnvWrapper):
                 infos[i]["terminal_observation"] = term_aug[i]
         # After an autoreset obs is the new episode's first observation: restart the base controller there.
         self._base_action, self._state, aug = self.comp.observe(obs, self._state, dones)
+        self._explore(dones)
         return aug, rewards, dones, infos
 
 

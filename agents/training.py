@@ -215,7 +215,7 @@ def make_vec_env(env_kwargs: dict, n_envs: int, seed: int, residual: dict | None
             spec = ResidualSpec.from_dict(residual)
         except ValueError as e:
             raise SystemExit(str(e)) from None
-        venv = ResidualVecEnv(venv, make_controller(spec.base, raw), spec)
+        venv = ResidualVecEnv(venv, make_controller(spec.base, raw), spec, seed=seed)
     return venv
 
 

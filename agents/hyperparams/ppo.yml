@@ -112,3 +112,28 @@ railgym/ReAdhesion-v0:scratch_probe:
     scale: 0.25
     climb_range: 20.0
     features: true
+
+# scratch_explore: scratch_probe with exploring starts (training only): each training episode starts at
+# the level 0.025 x exp(U(0, 3)), up to 0.5 T_max, so that from the first rollouts on the policy sees the
+# operating points up to the adhesion peak and past it, not only the start torque (at a fixed start two
+# seeds of five never left it). Evaluation starts at 0.025, as scratch_probe does.
+railgym/ReAdhesion-v0:scratch_explore:
+  <<: *ppo
+  env_kwargs:
+    preset: traction
+    scenario: random
+    history: 4
+    reward:
+      past_peak: 5.0
+      creep: 3.0
+    max_creepage: null
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.0
+    activation_fn: tanh
+  residual:
+    base: dither_probe
+    scale: 0.25
+    climb_range: 20.0
+    features: true
+    start_spread: 3.0

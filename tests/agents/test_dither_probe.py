@@ -139,3 +139,48 @@ def test_a_jittering_torque_correction_is_not_read_as_a_slip():
         flags += bool(obs[-len(FEATURES) + FEATURES.index("slipping")])
         past += info["creepage"] > info["peak_creepage"]
     assert past == 0 and flags <= 6, (flags, past)
+
+
+def test_exploring_starts_spread_the_training_start_level_from_a_seeded_stream():
+    """``start_spread`` (training only): each episode of the training VecEnv starts at the level
+    u_start x exp(U(0, spread)), drawn from the wrapper's own seeded generator; the same seed gives the same
+    levels, and the evaluation policy starts at u_start."""
+    from agents.residual import ResidualPolicy, ResidualSpec
+    from agents.training import make_vec_env
+
+    kw = {"preset": "traction", "scenario": "dry", "control_period": 0.01, "max_creepage": None}
+    spec = {"base": "dither_probe", "scale": 0.25, "climb_range": 20.0, "features": True, "start_spread": 3.0}
+    levels = []
+    for _ in range(2):
+        venv = make_vec_env(kw, 4, 11, spec)
+        venv.reset()
+        levels.append(np.array(venv._state["u_i"], copy=True))
+    np.testing.assert_array_equal(levels[0], levels[1])
+    expected = 0.025 * np.exp(np.random.default_rng([11, 0x5EED]).uniform(0.0, 3.0, 4))
+    np.testing.assert_allclose(levels[0], expected, rtol=1e-12)
+    assert len(np.unique(levels[0])) == 4
+    # the draws are the wrapper's: another seed, other levels; zero actions hold them
+    other = make_vec_env(kw, 4, 12, spec)
+    other.reset()
+    assert not np.allclose(other._state["u_i"], levels[0])
+    venv.step(np.zeros((4, 2), dtype=np.float32))
+    np.testing.assert_allclose(venv._state["u_i"], levels[1], rtol=1e-12)
+
+    class Zero:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.zeros((len(obs), 2), dtype=np.float32), state
+
+    env = make_env()
+    pol = ResidualPolicy(DitherProbe.from_env(env), Zero(), ResidualSpec.from_dict(spec))
+    obs, _ = env.reset(seed=0)
+    _, (st, _) = pol.predict(obs[None], episode_start=np.array([True]))
+    assert st["u_i"][0] == pytest.approx(0.025)
+
+
+def test_a_bad_start_spread_is_refused_by_name():
+    from agents.residual import ResidualSpec
+
+    with pytest.raises(ValueError, match="start_spread"):
+        ResidualSpec.from_dict({"base": "dither_probe", "start_spread": 6.0})
+    with pytest.raises(ValueError, match="start_spread needs a base with an integrator"):
+        ResidualWrapper(make_env(), {"base": "no_control", "start_spread": 1.0})
