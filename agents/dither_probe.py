@@ -24,6 +24,13 @@ it is large); the slip detector's flag; the mean excess torque ``J_eqv dw/dt`` o
 relative to the torque (clipped to [-2, 2]; a slow runaway past the peak); ``ln(u / cap)`` (clipped to
 [-8, 0]: how far the level is below the demand); and the dither's amplitude relative to the level.
 
+``DitherProbeMemory`` (registry base ``dither_probe_memory``) adds two features that remember what the
+last 40 ms of observation forget (:data:`MEMORY_FEATURES`): ``exp(-t / tau)`` with ``t`` the time since
+the slip flag last rose (0 before any slip; tau = 1 s), and ``ln(u / u_slip)``, the level against the
+level at the last slip (0 before any, clipped to [-5, 2]): how far the torque has been cut since. The
+slip flag fires at the onset of a slide only; after it a slow runaway on the falling side of the curve
+reads, to the slope estimate and the drift, much like the flat top near the peak.
+
 The slip detector's allowance for torque steps is built from the torque the env *applied* (the
 observation's previous action), not from the probe's own output, so the steps of the policy's torque
 correction do not read as slips; its noise estimate is updated only on steps whose torque change is the
@@ -39,6 +46,7 @@ from agents.sensorless_pi import NORMAL, DitherParams, SensorlessPI, _check
 
 FEATURES = ("slope_over_target", "window_clean", "level_change", "slipping", "drift_rel", "log_level_over_cap",
             "dither_rel")
+MEMORY_FEATURES = FEATURES + ("slip_memory", "level_vs_slip")
 
 
 class DitherProbe:
@@ -55,9 +63,12 @@ class DitherProbe:
     name = "dither_probe"
 
     def __init__(self, scales: Scales, *, dither: DitherParams | dict | None = None, u_start: float = 0.025,
-                 u_min: float = 0.005):
+                 u_min: float = 0.005, memory_s: float = 0.0):
         _check("DitherProbe", "u_start", u_start, 0.0, 1.0)
         _check("DitherProbe", "u_min", u_min, 0.0, float(u_start))
+        if not 0.0 <= float(memory_s) <= 60.0:
+            raise ValueError(f"DitherProbe.memory_s must be in [0, 60] s (0: no memory features), got {memory_s}")
+        self.memory_s = float(memory_s)
         self.s = scales
         # The PI's measurement and output stages, with the level in place of its integrator.
         self._m = SensorlessPI(scales, dither=dither, windup={"u_min": float(u_min)},
@@ -79,16 +90,24 @@ class DitherProbe:
         st["applied_prev"] = np.zeros(n)
         st["buf_lu"] = np.full((n, self._m.n_win), np.log(self.u_start))
         st["level_change"] = np.zeros(n)
+        st["since_slip"] = np.full(n, np.inf)  # [s] since the slip flag last rose
+        st["u_slip"] = np.zeros(n)  # the level at the last slip (0: none yet)
         return st
 
     def features(self, state) -> np.ndarray:
-        """The measurement's signals, ``(n, 7)`` (:data:`FEATURES`; see the module docstring)."""
+        """The measurement's signals, ``(n, 7)`` (:data:`FEATURES`; with ``memory_s`` > 0 ``(n, 9)``,
+        :data:`MEMORY_FEATURES`; see the module docstring)."""
         s0 = self._m.slope.target
-        level = np.log(np.maximum(state["u_i"], 1e-9) / np.maximum(state["cap"], 1e-9))
-        return np.stack([np.clip(state["slope"] / s0, -5.0, 20.0), state["clean"] >= self._m.n_win,
-                         np.clip(state["level_change"], -3.0, 3.0), state["slipping"],
-                         np.clip(state["drift"], -2.0, 2.0), np.clip(level, -8.0, 0.0),
-                         state["d"] / np.maximum(state["u_i"], 1e-9)], axis=1).astype(np.float32)
+        u = np.maximum(state["u_i"], 1e-9)
+        level = np.log(u / np.maximum(state["cap"], 1e-9))
+        cols = [np.clip(state["slope"] / s0, -5.0, 20.0), state["clean"] >= self._m.n_win,
+                np.clip(state["level_change"], -3.0, 3.0), state["slipping"], np.clip(state["drift"], -2.0, 2.0),
+                np.clip(level, -8.0, 0.0), state["d"] / u]
+        if self.memory_s > 0.0:
+            seen = state["u_slip"] > 0.0
+            cols += [np.exp(-state["since_slip"] / self.memory_s),
+                     np.where(seen, np.clip(np.log(u / np.where(seen, state["u_slip"], 1.0)), -5.0, 2.0), 0.0)]
+        return np.stack(cols, axis=1).astype(np.float32)
 
     def scale_integrator(self, state, factor) -> None:
         """Multiply the torque level ``state["u_i"]`` by ``factor`` (per env), in place; the limits apply at
@@ -120,7 +139,19 @@ class DitherProbe:
         dither_step = 0.2 * st["d"] * s.t_max + 2.0  # the largest step of the dither (2 pi / n_win of it) + slack
         steady = ~x.slipping & ~reset & (step_nm <= dither_step)
         noise = m.detector.next_noise(st["noise"], x.a, st["a_prev"], steady)
+        rose = x.slipping & ~st["slipping"]
         st.update(k=k + 1, u_i=u_i, u_prev=u, w_prev=x.w, f_prev=x.f, a_prev=x.a, t_load_prev=x.t_load,
                   clean=clean, dither=x.dither, slope=x.slope, noise=noise, cap=np.maximum(x.cap, 1e-9),
-                  drift=drift, slipping=x.slipping, d=d, applied_prev=applied, level_change=level_change)
+                  drift=drift, slipping=x.slipping, d=d, applied_prev=applied, level_change=level_change,
+                  since_slip=np.where(rose, 0.0, st["since_slip"] + s.dt), u_slip=np.where(rose, u_i, st["u_slip"]))
         return u.astype(np.float32)[:, None], st
+
+
+class DitherProbeMemory(DitherProbe):
+    """:class:`DitherProbe` with the memory features (:data:`MEMORY_FEATURES`, ``memory_s`` = 1 s): the
+    registry base ``dither_probe_memory``."""
+
+    name = "dither_probe_memory"
+
+    def __init__(self, scales: Scales, *, memory_s: float = 1.0, **kw):
+        super().__init__(scales, memory_s=memory_s, **kw)

@@ -66,6 +66,9 @@ BASES: dict[str, ControllerSpec] = {
     "dither_probe": ControllerSpec("dither_probe", "agents.dither_probe", "DitherProbe", {},
                                    "the torque dither and slope measurement, no control law (a from-scratch "
                                    "policy's base)"),
+    "dither_probe_memory": ControllerSpec("dither_probe_memory", "agents.dither_probe", "DitherProbeMemory", {},
+                                          "the dither probe with memory features: the time since the last slip "
+                                          "and the level against the level at the slip"),
 }
 INFORMATION = ("sensorless", "ground_speed", "privileged")
 # Env options of a policy's training that the benchmark sets itself (its scenarios, preset and no early

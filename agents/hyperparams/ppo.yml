@@ -102,7 +102,9 @@ railgym/ReAdhesion-v0:scratch_probe:
     # back (measured: 14-50 % of the validation time past the peak at 0.4-1M steps; 0-10 % without).
     max_creepage: null
   # The climb action must explore the torque level: at the residual's std of 0.135 (log_std -2) two of five
-  # seeds never left the start torque; at a climb range of 5 /s instead of 20 neither of two did.
+  # seeds never left the start torque; at a climb range of 5 /s instead of 20 neither of two did. Exploring
+  # starts (residual start_spread: 3.0, each training episode starting at 0.025 x exp(U(0, 3))) did not
+  # help: two of five seeds held the start torque, one ran 20-63 % of the time past the peak.
   policy_kwargs:
     net_arch: [64, 64]
     log_std_init: -1.0
@@ -112,28 +114,3 @@ railgym/ReAdhesion-v0:scratch_probe:
     scale: 0.25
     climb_range: 20.0
     features: true
-
-# scratch_explore: scratch_probe with exploring starts (training only): each training episode starts at
-# the level 0.025 x exp(U(0, 3)), up to 0.5 T_max, so that from the first rollouts on the policy sees the
-# operating points up to the adhesion peak and past it, not only the start torque (at a fixed start two
-# seeds of five never left it). Evaluation starts at 0.025, as scratch_probe does.
-railgym/ReAdhesion-v0:scratch_explore:
-  <<: *ppo
-  env_kwargs:
-    preset: traction
-    scenario: random
-    history: 4
-    reward:
-      past_peak: 5.0
-      creep: 3.0
-    max_creepage: null
-  policy_kwargs:
-    net_arch: [64, 64]
-    log_std_init: -1.0
-    activation_fn: tanh
-  residual:
-    base: dither_probe
-    scale: 0.25
-    climb_range: 20.0
-    features: true
-    start_spread: 3.0

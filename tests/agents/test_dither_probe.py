@@ -184,3 +184,57 @@ def test_a_bad_start_spread_is_refused_by_name():
         ResidualSpec.from_dict({"base": "dither_probe", "start_spread": 6.0})
     with pytest.raises(ValueError, match="start_spread needs a base with an integrator"):
         ResidualWrapper(make_env(), {"base": "no_control", "start_spread": 1.0})
+
+
+def test_memory_features_remember_the_slip_and_the_cut_since():
+    """``dither_probe_memory``: the first seven features and the actions are the plain probe's; the slip
+    memory is 1 when the slip flag rises (after a torque above the peak) and decays as exp(-t / 1 s); the
+    level against the level at the slip shows the cut."""
+    from agents.dither_probe import MEMORY_FEATURES, DitherProbeMemory
+    from agents.registry import make_controller
+
+    env = make_env("dry")
+    probe = make_controller("dither_probe_memory", env)
+    assert isinstance(probe, DitherProbeMemory) and probe.memory_s == 1.0
+    obs, _ = env.reset(seed=0)
+    state, feats, infos = None, [], []
+    plain, pstate = DitherProbe.from_env(env), None
+    for k in range(400):
+        start = np.array([k == 0])
+        a, state = probe.predict(obs[None], state=state, episode_start=start)
+        b, pstate = plain.predict(obs[None], state=pstate, episode_start=start)
+        if k == 0:  # a tenth of the torque limit: left of the peak on dry rail
+            for p, st in ((probe, state), (plain, pstate)):
+                p.scale_integrator(st, 0.1 / st["u_i"])
+        if k == 200:  # then 1.3 x the peak torque: the wheel slides
+            peak = infos[-1]["peak_force_n"] / probe.s.force_per_torque / probe.s.t_max
+            for p, st in ((probe, state), (plain, pstate)):
+                p.scale_integrator(st, min(1.3 * peak, 0.95) / st["u_i"])
+        feats.append(probe.features(state)[0])
+        np.testing.assert_array_equal(feats[-1][:7], plain.features(pstate)[0])
+        np.testing.assert_array_equal(a, b)
+        obs, _, _, _, info = env.step(a[0])
+        infos.append(info)
+    f = np.array(feats)
+    col = {name: f[:, i] for i, name in enumerate(MEMORY_FEATURES)}
+    assert f.shape == (400, len(MEMORY_FEATURES))
+    assert not col["slipping"][:200].any() and np.all(col["slip_memory"][:200] == 0.0)
+    assert np.all(col["level_vs_slip"][:200] == 0.0)
+    rises = np.flatnonzero(np.diff(col["slipping"]) > 0) + 1
+    assert rises.size and rises[0] > 200
+    k0 = rises[0]
+    assert col["slip_memory"][k0] == pytest.approx(1.0)
+    last = rises[rises > k0]
+    k1 = last[0] if last.size else 400
+    steps = np.arange(k0, k1)
+    np.testing.assert_allclose(col["slip_memory"][steps], np.exp(-(steps - k0) * probe.s.dt / 1.0), rtol=1e-5)
+    assert infos[k0]["creepage"] > infos[k0]["peak_creepage"]  # the flag rose in the slide
+    assert col["level_vs_slip"][k0] == pytest.approx(0.0, abs=1e-9)  # the level at the slip itself
+    probe.scale_integrator(state, 0.5)  # halve the level: the feature shows the cut at the next step
+    probe.predict(obs[None], state=state, episode_start=np.array([False]))
+    _, state = probe.predict(obs[None], state=state, episode_start=np.array([False]))
+    ratio = np.log(state["u_i"][0] / state["u_slip"][0])
+    assert probe.features(state)[0][MEMORY_FEATURES.index("level_vs_slip")] == pytest.approx(max(ratio, -5.0), rel=1e-5)
+    assert ratio < np.log(0.55)
+    with pytest.raises(ValueError, match="memory_s"):
+        DitherProbe.from_env(env, memory_s=-1.0)
