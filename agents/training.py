@@ -10,9 +10,9 @@ Hyperparameters come from ``agents/hyperparams/<algo>.yml`` (or ``--hyperparams-
 ``<env id>:<recipe>``; ``--recipe`` picks the entry (default: the file's first) and ``--hyperparams
 key:value`` overrides single entries. Recipes: ``residual`` (PPO on top of the sensorless PI, whose
 set-point it supervises: agents/residual.py), ``plain`` (the network's output is the torque command over
-the whole range), ``scratch`` (no base controller, the ``log_rate`` action design) and ``scratch_probe``
+the whole range), ``scratch`` (no base controller, the ``log_rate`` action design), ``scratch_probe``
 (no control law: the policy drives the log torque around the drive's dither and slope measurement,
-agents/dither_probe.py).
+agents/dither_probe.py) and ``scratch_memory`` (the same on the probe with memory features).
 
 ``--n-timesteps`` is rounded *up* to whole rollouts (PPO: ``n_steps x n_envs``; SAC/TD3: ``train_freq x
 n_envs``), because SB3 only stops between rollouts: the run says so when it starts, stops at exactly the

@@ -85,7 +85,7 @@ railgym/ReAdhesion-v0:scratch:
 # to 20 /s, residual's climb_range) and a +-25 % correction of the step's torque, around a level that the
 # dither probe (agents/dither_probe.py) only dithers and measures: the policy sees the adhesion-slope
 # estimate, the slip flag and the slow-runaway signal the sensorless PI would see, and decides everything.
-railgym/ReAdhesion-v0:scratch_probe:
+railgym/ReAdhesion-v0:scratch_probe: &scratch_probe
   <<: *ppo
   env_kwargs:
     preset: traction
@@ -111,6 +111,18 @@ railgym/ReAdhesion-v0:scratch_probe:
     activation_fn: tanh
   residual:
     base: dither_probe
+    scale: 0.25
+    climb_range: 20.0
+    features: true
+
+# scratch_memory: scratch_probe on the probe with memory features (agents/dither_probe.py,
+# DitherProbeMemory): the time since the slip flag last rose and the level against the level at the slip,
+# which the four observation frames (40 ms) forget; a slide's slow runaway otherwise reads much like the
+# flat top near the peak.
+railgym/ReAdhesion-v0:scratch_memory:
+  <<: *scratch_probe
+  residual:
+    base: dither_probe_memory
     scale: 0.25
     climb_range: 20.0
     features: true

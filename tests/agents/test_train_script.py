@@ -109,16 +109,22 @@ def test_plain_recipe_trains_without_a_base_and_the_policy_loads(tmp_path):
     assert isinstance(pol, SB3Policy)
 
 
-def test_scratch_probe_recipe_trains_on_the_probe_and_the_policy_loads(tmp_path):
-    """The scratch_probe recipe: the policy drives the dither probe's level (no control law inside), its
-    json names the probe as the base, and the registry rebuilds the composition for evaluation."""
-    from agents.dither_probe import DitherProbe
+@pytest.mark.parametrize("recipe, base, features", [("scratch_probe", "dither_probe", "FEATURES"),
+                                                     ("scratch_memory", "dither_probe_memory", "MEMORY_FEATURES")])
+def test_scratch_recipes_train_on_the_probe_and_the_policy_loads(recipe, base, features, tmp_path):
+    """The from-scratch recipes: the policy drives the dither probe's level (no control law inside), its
+    json names the probe as the base, and the registry rebuilds the composition for evaluation, with the
+    probe's features in the policy's observation."""
+    from agents import dither_probe
     from agents.residual import ResidualPolicy
 
-    meta, pol = _train_tiny_and_run("scratch_probe", "rl_scratch", tmp_path)
-    assert meta["residual"]["base"] == "dither_probe" and meta["residual"]["climb_range"] == 20.0
+    meta, pol = _train_tiny_and_run(recipe, "rl_scratch", tmp_path)
+    assert meta["residual"]["base"] == base and meta["residual"]["climb_range"] == 20.0
     assert meta["env_kwargs"]["max_creepage"] is None  # trained without the runaway termination
-    assert isinstance(pol, ResidualPolicy) and isinstance(pol.base, DitherProbe)
+    assert isinstance(pol, ResidualPolicy) and isinstance(pol.base, dither_probe.DitherProbe)
+    assert pol.base.name == base
+    frame = pol.base.s.obs_dim * meta["env_kwargs"]["history"]
+    assert pol.policy.model.observation_space.shape == (frame + 1 + len(getattr(dither_probe, features)),)
 
 
 def test_recipes_rounding_and_bad_options():
