@@ -28,7 +28,8 @@ so the policy can climb to newly available adhesion faster than the PI's own int
 Gymnasium wrappers do not) gives *exploring starts*: at each episode start the base's level is multiplied
 by ``exp(U(0, start_spread))``, drawn from the wrapper's seeded generator, so that a policy that drives
 the level sees, from its first rollouts on, operating points up to the adhesion peak and past it, not only
-the start torque. ``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its
+the start torque (meant for the dither probe; the sensorless PI starts each episode on its ramp, where its
+integrator takes no factor). ``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its
 slope estimate and mode) to the policy's observation. ``ResidualVecEnv`` wraps an SB3 ``VecEnv`` for training
 (train.py's ``residual`` hyperparameter); ``ResidualPolicy`` is the same composition behind the predictor
 protocol for evaluation. ``ResidualWrapper`` (a ``gymnasium.Wrapper``) and ``ResidualVectorWrapper`` (a

@@ -38,5 +38,13 @@ def test_the_residual_policy_is_a_residual_on_the_pi_and_scratch_has_no_control_
     scr = json.loads(policy_files(SHIPPED_POLICIES["rl_scratch"])[2].read_text())
     assert res["residual"]["base"] == "sensorless_pi" and len(res["trained_with"]["seeds_on_validation"]) == 5
     # from scratch: the policy drives the dither probe's torque level (no controller inside)
-    assert scr["residual"]["base"] == "dither_probe" and scr["residual"]["climb_range"] > 0
-    assert "action" not in scr["env_kwargs"]
+    import importlib
+
+    from agents.dither_probe import DitherProbe
+    from agents.registry import BASES, _spec
+
+    spec = _spec(scr["residual"]["base"], bases=True)
+    assert scr["residual"]["base"] in BASES and spec.module == "agents.dither_probe"
+    assert issubclass(getattr(importlib.import_module(spec.module), spec.cls), DitherProbe)
+    assert scr["residual"]["climb_range"] > 0 and "action" not in scr["env_kwargs"]
+    assert len(scr["trained_with"]["seeds_on_validation"]) == 5
