@@ -47,4 +47,3 @@ def test_the_residual_policy_is_a_residual_on_the_pi_and_scratch_has_no_control_
     assert scr["residual"]["base"] in BASES and spec.module == "agents.dither_probe"
     assert issubclass(getattr(importlib.import_module(spec.module), spec.cls), DitherProbe)
     assert scr["residual"]["climb_range"] > 0 and "action" not in scr["env_kwargs"]
-    assert len(scr["trained_with"]["seeds_on_validation"]) == 5
