@@ -66,8 +66,7 @@ class DitherProbe:
                  u_min: float = 0.005, memory_s: float = 0.0):
         _check("DitherProbe", "u_start", u_start, 0.0, 1.0)
         _check("DitherProbe", "u_min", u_min, 0.0, float(u_start))
-        if not 0.0 <= float(memory_s) <= 60.0:
-            raise ValueError(f"DitherProbe.memory_s must be in [0, 60] s (0: no memory features), got {memory_s}")
+        _check("DitherProbe", "memory_s", memory_s, 0.0, 60.0, lo_open=False)  # [s]; 0: no memory features
         self.memory_s = float(memory_s)
         self.s = scales
         # The PI's measurement and output stages, with the level in place of its integrator.

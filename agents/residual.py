@@ -264,7 +264,7 @@ class ResidualVecEnv(VecEnvWrapper):
     def __init__(self, venv, base, spec: ResidualSpec | float, seed: int | None = None):
         spec = as_spec(base, spec)
         self.comp = _Composition(base, spec)
-        self.base, self.scale, self.spec = base, spec.scale, spec
+        self.base, self.scale = base, spec.scale
         super().__init__(venv, observation_space=_augmented_space(venv.observation_space, self.comp.extra_dims(1)),
                          action_space=spaces.Box(-1.0, 1.0, (spec.action_dim,), np.float32))
         self._state = None
@@ -286,10 +286,10 @@ class ResidualVecEnv(VecEnvWrapper):
     def _explore(self, started: np.ndarray) -> None:
         """Exploring starts: the level of the envs whose episode starts x exp(U(0, start_spread)), from the
         base's next step on."""
-        started = np.asarray(started, dtype=bool)
-        if self.spec.start_spread > 0.0 and started.any():
+        started, spread = np.asarray(started, dtype=bool), self.comp.spec.start_spread
+        if spread > 0.0 and started.any():
             factor = np.ones(self.num_envs)
-            factor[started] = np.exp(self._rng.uniform(0.0, self.spec.start_spread, int(started.sum())))
+            factor[started] = np.exp(self._rng.uniform(0.0, spread, int(started.sum())))
             self.base.scale_integrator(self._state, factor)
 
     def reset(self):
