@@ -14,7 +14,7 @@ provides them for the shipped controllers, saved SB3 policies and user classes.
 Outputs in ``out``: ``results.json`` (a list of episode records), ``results.csv``, ``results.md`` (tables
 and a legend), ``summary.json`` (per controller: means over the held-out scenarios, ``paper``, the
 validation scenarios and all; interval estimates; paired differences against the reference; headroom to
-the ceiling; traction lost by phase) and figures: ``utilisation.png``, ``intervals.png``,
+the ceiling; traction lost and time past the peak by phase) and figures: ``utilisation.png``, ``intervals.png``,
 ``phases.png``, and per figure scenario ``creepage_<scenario>.png`` and ``operating_points_<scenario>.png``.
 """
 
@@ -298,7 +298,8 @@ def headroom_to_ceiling(records: list[dict], controllers, ceiling: str = CEILING
 
 def phase_summary(records: list[dict], controllers) -> dict:
     """Per controller and group (held_out, all): the mean traction lost per episode in each phase [N s] and
-    each phase's share of the total."""
+    each phase's share of the total; and the mean share of the episode time spent past the peak in each
+    phase (``past_peak_frac``; the phases sum to the mean time past the peak)."""
     out = {}
     for c in controllers:
         rc = [r for r in records if r["controller"] == c]
@@ -310,6 +311,9 @@ def phase_summary(records: list[dict], controllers) -> dict:
             total = sum(lost.values())
             out[c][group] = {"traction_lost_ns": lost,
                              "share": {p: (v / total if total > 0 else 0.0) for p, v in lost.items()}}
+            if all(f"past_peak_{p}_s" in r for r in rg for p in PHASES):  # records from before the split lack it
+                out[c][group]["past_peak_frac"] = {
+                    p: float(np.mean([r[f"past_peak_{p}_s"] / r["duration_s"] for r in rg])) for p in PHASES}
     return out
 
 
@@ -412,6 +416,18 @@ def phase_table(phases: dict, controllers) -> str:
         total = sum(e["traction_lost_ns"].values())
         cells = [f"{e['traction_lost_ns'][p] / 1e3:.1f} ({100 * e['share'][p]:.0f} %)" for p in PHASES]
         lines.append(f"| {c} | " + " | ".join(cells) + f" | {total / 1e3:.1f} |")
+    rows = []
+    for c in controllers:
+        e = phases.get(c, {})
+        e = e.get("held_out", e.get("all")) or {}
+        if "past_peak_frac" in e:
+            f = e["past_peak_frac"]
+            cells = " | ".join(f"{100 * f[p]:.2f}" for p in PHASES)
+            rows.append(f"| {c} | {cells} | {100 * sum(f.values()):.2f} |")
+    if rows:
+        lines += ["", "Time past the peak by phase (mean share of the episode time [%]; the phases sum to the "
+                  "controller's time past the peak), same episodes:", "",
+                  "| controller | " + " | ".join(PHASES) + " | total |", "|---" * (len(PHASES) + 2) + "|", *rows]
     return "\n".join(lines) + "\n"
 
 

@@ -13,7 +13,11 @@ lost. In order of precedence:
 
 A window that is not closed before the episode ends lasts to the end. A high share ``after_rise`` means a
 controller is slow to climb to a newly higher peak; ``after_drop`` that it recovers slowly from a slip;
-``steady`` that its operating point sits too far left of the peak (or past it).
+``steady`` that its operating point sits too far left of the peak (or past it). The time past the peak is
+split the same way: past the peak ``after_drop`` is a slip that follows a fall of adhesion, ``steady`` an
+operating point that wanders over the peak on unchanged rail (an overshoot at the very start counts as
+``steady`` once the force has reached 90 % of the target: on the flat top of the curve it does so past the
+peak).
 """
 
 from __future__ import annotations
@@ -68,12 +72,16 @@ def phase_labels(tr: dict[str, np.ndarray], dt: float) -> np.ndarray:
 
 
 def traction_lost_by_phase(tr: dict[str, np.ndarray], dt: float) -> dict[str, float]:
-    """``traction_lost_<phase>_ns`` [N s] and ``time_<phase>_s`` [s] for every phase of :data:`PHASES`."""
+    """``traction_lost_<phase>_ns`` [N s], ``time_<phase>_s`` [s] and ``past_peak_<phase>_s`` [s] (the time
+    with the creepage past the peak, within that phase) for every phase of :data:`PHASES`. Each of the three
+    sums over the phases to the episode's total (traction lost, duration, time past the peak)."""
     lost = 2.0 * np.maximum(tr["target_force_n"] - tr["adhesion_force_mean_n"], 0.0) * dt
+    past = tr["time_past_peak_s"]
     labels = phase_labels(tr, dt)
     out = {}
     for k, name in enumerate(PHASES):
         m = labels == k
         out[f"traction_lost_{name}_ns"] = float(np.sum(lost[m]))
         out[f"time_{name}_s"] = float(np.count_nonzero(m) * dt)
+        out[f"past_peak_{name}_s"] = float(np.sum(past[m]))
     return out

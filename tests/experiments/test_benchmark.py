@@ -130,7 +130,8 @@ def test_report_groups_controllers_and_quotes_intervals():
             recs.append({"controller": c, "scenario": f"random:{k}", "seed": 0, "utilisation": base + du,
                          "time_past_peak_frac": 0.01, "n_unrecovered_drops": 0,
                          **{m: 0.0 for m in benchmark.METRICS if m not in ("utilisation", "time_past_peak_frac")},
-                         **{f"traction_lost_{p}_ns": 1.0 for p in benchmark.PHASES}})
+                         **{f"traction_lost_{p}_ns": 1.0 for p in benchmark.PHASES}, "duration_s": 30.0,
+                         **{f"past_peak_{p}_s": 0.3 * (p == "after_drop") for p in benchmark.PHASES}})
     labels = ["sensorless_pi", "creep_pi", "oracle_ceiling"]
     summary = benchmark.summarise(recs, labels, n_resamples=500)
     summary["paired_vs_sensorless_pi"] = benchmark.paired_differences(recs, labels, n_resamples=500)
@@ -143,8 +144,10 @@ def test_report_groups_controllers_and_quotes_intervals():
     h = summary["headroom_to_oracle_ceiling"]["sensorless_pi"]["held_out"]
     assert h["mean"] == pytest.approx(0.12)
     assert summary["phases"]["creep_pi"]["held_out"]["share"]["steady"] == pytest.approx(0.25)
+    assert summary["phases"]["creep_pi"]["held_out"]["past_peak_frac"]["after_drop"] == pytest.approx(0.01)
     md = benchmark.markdown_report(recs, labels, [r["scenario"] for r in recs[::3]], summary)
     i_sens, i_gs, i_priv = (md.index(f"| {g} | ") for g in ("sensorless (estimator only)", "ground-speed sensor",
                                                              "privileged (truth)"))
     assert i_sens < i_gs < i_priv
     assert "| creep_pi | 30 | -0.2000 [-0.2000, -0.2000]" in md
+    assert "| creep_pi | 0.00 | 0.00 | 1.00 | 0.00 | 1.00 |" in md  # time past the peak by phase [%]

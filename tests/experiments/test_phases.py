@@ -66,6 +66,19 @@ def test_traction_lost_by_phase_known_answer_and_sum():
     assert sum(out[f"traction_lost_{p}_ns"] for p in PHASES) == pytest.approx(total, rel=1e-12)
     assert sum(out[f"time_{p}_s"] for p in PHASES) == pytest.approx(20.0)
     assert out["time_after_drop_s"] == pytest.approx(1.2) and out["time_after_rise_s"] == pytest.approx(1.4)
+    # The creepage is past the peak from 5 s to 6 s only: all of it after the drop.
+    assert out["past_peak_after_drop_s"] == pytest.approx(1.0)
+    assert out["past_peak_startup_s"] == out["past_peak_steady_s"] == out["past_peak_after_rise_s"] == 0.0
+    assert sum(out[f"past_peak_{p}_s"] for p in PHASES) == pytest.approx(np.sum(tr["time_past_peak_s"]))
+
+
+def test_past_peak_split_follows_the_phase_labels():
+    tr = _trace()
+    t = tr["time_s"]
+    xi = np.where((t >= 2.0) & (t < 2.5), 0.03, tr["creepage"])  # half a second past the peak in steady running
+    tr["creepage"], tr["time_past_peak_s"] = xi, np.where(xi > 0.02, DT, 0.0)
+    out = traction_lost_by_phase(tr, DT)
+    assert out["past_peak_steady_s"] == pytest.approx(0.5) and out["past_peak_after_drop_s"] == pytest.approx(1.0)
 
 
 def test_unclosed_window_lasts_to_the_end():
