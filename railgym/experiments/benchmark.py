@@ -405,9 +405,10 @@ def headroom_table(headroom: dict) -> str:
 
 
 def phase_table(phases: dict, controllers) -> str:
+    header = ["| controller | " + " | ".join(PHASES) + " | total |", "|---" * (len(PHASES) + 2) + "|"]
     lines = ["", "Traction lost by phase (mean per episode [kN s], and share of the total), over "
-             "the held-out episodes (all episodes where none is held out):", "",
-             "| controller | " + " | ".join(PHASES) + " | total |", "|---" * (len(PHASES) + 2) + "|"]
+             "the held-out episodes (all episodes where none is held out):", "", *header]
+    past_rows = []
     for c in controllers:
         e = phases.get(c, {})
         e = e.get("held_out", e.get("all"))
@@ -416,18 +417,13 @@ def phase_table(phases: dict, controllers) -> str:
         total = sum(e["traction_lost_ns"].values())
         cells = [f"{e['traction_lost_ns'][p] / 1e3:.1f} ({100 * e['share'][p]:.0f} %)" for p in PHASES]
         lines.append(f"| {c} | " + " | ".join(cells) + f" | {total / 1e3:.1f} |")
-    rows = []
-    for c in controllers:
-        e = phases.get(c, {})
-        e = e.get("held_out", e.get("all")) or {}
         if "past_peak_frac" in e:
             f = e["past_peak_frac"]
-            cells = " | ".join(f"{100 * f[p]:.2f}" for p in PHASES)
-            rows.append(f"| {c} | {cells} | {100 * sum(f.values()):.2f} |")
-    if rows:
+            past_rows.append(f"| {c} | " + " | ".join(f"{100 * f[p]:.2f}" for p in PHASES)
+                             + f" | {100 * sum(f.values()):.2f} |")
+    if past_rows:
         lines += ["", "Time past the peak by phase (mean share of the episode time [%]; the phases sum to the "
-                  "controller's time past the peak), same episodes:", "",
-                  "| controller | " + " | ".join(PHASES) + " | total |", "|---" * (len(PHASES) + 2) + "|", *rows]
+                  "controller's time past the peak), same episodes:", "", *header, *past_rows]
     return "\n".join(lines) + "\n"
 
 
