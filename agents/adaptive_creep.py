@@ -95,6 +95,7 @@ class AdaptiveCreep:
     """Creep PI with an extremum-seeking creep target (see the module docstring)."""
 
     name = "adaptive_creep"
+    batch_invariant = True  # rows computed elementwise: a batch gives each row's numbers bit for bit
     env_kwargs = {"ground_speed_sensor": True}
     information = "ground_speed"
 

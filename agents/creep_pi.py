@@ -55,6 +55,7 @@ class CreepPI:
     """Fixed-creep-target PI on the ground-speed-sensor creepage (see the module docstring)."""
 
     name = "creep_pi"
+    batch_invariant = True  # rows computed elementwise: a batch gives each row's numbers bit for bit
 
     def __init__(self, scales: Scales, *, target: float = 0.012, kp: float = 0.6, ki: float = 6.0,
                  alpha: float = 0.08, beta: float = 0.002, v_min: float = 1.0, err_clip: float = 5.0,

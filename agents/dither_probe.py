@@ -61,6 +61,7 @@ class DitherProbe:
     """
 
     name = "dither_probe"
+    batch_invariant = True  # rows computed elementwise: a batch gives each row's numbers bit for bit
 
     def __init__(self, scales: Scales, *, dither: DitherParams | dict | None = None, u_start: float = 0.025,
                  u_min: float = 0.005, memory_s: float = 0.0):

@@ -86,6 +86,9 @@ def parser() -> argparse.ArgumentParser:
                     help=f"worker processes (default: the number of CPUs, here {default_jobs()})")
     ap.add_argument("--backend", choices=BACKENDS, default="process",
                     help="serial, a local process pool (default) or Ray (pip install 'railgym[distributed]')")
+    ap.add_argument("--batch-size", type=_pos_int, default=None, metavar="N",
+                    help="episodes of one controller run in lockstep on one vector env (default: up to 32, fewer "
+                         "so that every worker gets two batches); the records do not depend on it")
     ap.add_argument("--ray-address", default=None, metavar="ADDR",
                     help="a running Ray cluster (e.g. auto); default: a local Ray instance with --jobs CPUs")
     ap.add_argument("--figure-scenario", nargs="+", default=None, metavar="SCENARIO",
@@ -214,7 +217,7 @@ def benchmark_main(argv) -> int:
     jobs = args.jobs or default_jobs()
     res = benchmark.run(factories, scenarios, seeds, out=out, episodes=args.episodes, progress=not args.no_progress,
                         backend=args.backend, jobs=jobs, reference=reference, figure_scenarios=args.figure_scenario,
-                        named_seeds=named_seeds, ray_address=args.ray_address)
+                        named_seeds=named_seeds, ray_address=args.ray_address, batch_size=args.batch_size)
     print(res["table"])
     s = res["summary"]
     print(f"{s['n_episodes']} episodes in {s['wall_time_s']:.1f} s ({args.backend}, {jobs} jobs); results in {out}/")

@@ -12,6 +12,7 @@ class NoControl:
     the drive's available torque at the present (estimated) speed, as a torque command."""
 
     name = "no_control"
+    batch_invariant = True  # rows computed elementwise: a batch gives each row's numbers bit for bit
 
     def __init__(self, scales: Scales | None = None):
         self.s = scales

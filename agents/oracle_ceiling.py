@@ -30,6 +30,7 @@ class OracleCeiling:
     """Creep PI on the privileged true creepage, target ``fraction`` x the true peak creepage."""
 
     name = "oracle_ceiling"
+    batch_invariant = True  # rows computed elementwise: a batch gives each row's numbers bit for bit
     env_kwargs = {"privileged": True}
     information = "privileged"
 

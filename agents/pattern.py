@@ -53,6 +53,7 @@ class PatternReadhesion:
     """Torque cut / hold / ramp re-adhesion on slip detection (see the module docstring)."""
 
     name = "pattern"
+    batch_invariant = True  # rows computed elementwise: a batch gives each row's numbers bit for bit
 
     def __init__(self, scales: Scales, *, cut: float = 0.5, hold_s: float = 0.25, fast_rate: float = 0.5,
                  slow_rate: float = 0.10, slow_abs_rate: float = 0.02, memory: float = 0.85, mem_decay: float = 0.7,

@@ -329,6 +329,12 @@ class ResidualPolicy:
         self.base, self.policy, self.scale = base, policy, spec.scale
         self.name = name
 
+    @property
+    def batch_invariant(self) -> bool:
+        """Rows of a batch computed as alone: when both the base and the policy are (the composition is
+        elementwise)."""
+        return bool(getattr(self.base, "batch_invariant", False) and getattr(self.policy, "batch_invariant", False))
+
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float32))
         base_state, pol_state = (None, None) if state is None else state

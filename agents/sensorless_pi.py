@@ -215,6 +215,7 @@ class SensorlessPI:
     """
 
     name = "sensorless_pi"
+    batch_invariant = True  # rows computed elementwise: a batch gives each row's numbers bit for bit
 
     def __init__(self, scales: Scales, *, dither: DitherParams | dict | None = None,
                  slope: SlopeLoopParams | dict | None = None, ramp: RampParams | dict | None = None,

@@ -8,7 +8,9 @@ It is stable-baselines3's predictor protocol, so an SB3 model is a controller as
 shape ``(1,)`` or ``(n_envs, 1)``; ``state`` is the controller's memory (``None`` for a memoryless one), fed
 back on the next call; ``episode_start`` (bool, per env) tells it which envs have just been reset. Optional:
 ``reset()`` (forget all memory) and a ``from_env(env)`` classmethod that builds the controller from an env's
-public constants (``env.unwrapped.nameplate``, :class:`railgym.envs.core.Nameplate`).
+public constants (``env.unwrapped.nameplate``, :class:`railgym.envs.core.Nameplate`), and a
+``batch_invariant = True`` attribute that says each row of a batch is computed as it would be alone, so
+that the benchmark may run its episodes in batches (:func:`railgym.evaluation.run_episodes`).
 
 >>> import numpy as np
 >>> class Constant:

@@ -86,6 +86,59 @@ def run_episode(controller, env: gym.Env, seed: int, scenario=None, max_steps: i
     return Episode(record, arrays)
 
 
+def run_episodes(controller, venv, seeds, scenarios=None, max_steps: int | None = None) -> list[Episode]:
+    """Run ``controller`` on every sub-env of ``venv`` (a :class:`railgym.envs.vector.ReAdhesionVectorEnv`)
+    at once, sub-env ``i`` from seed ``seeds[i]`` and scenario ``scenarios[i]``, each until its episode ends:
+    one batched ``predict`` and one batched step per control step, for all the episodes.
+
+    ``controller.predict`` gets one row per episode. For a controller whose rows do not interact (every
+    shipped one, see :func:`batch_invariant`) each episode's record and trace equal bit for bit those of
+    :func:`run_episode` on a single env with the same options, seed and scenario (a test); the batch only
+    saves the per-step overhead of Python, numpy and the compiled call.
+    """
+    n = venv.num_envs
+    seeds = [int(s) for s in seeds]
+    if len(seeds) != n:
+        raise ValueError(f"run_episodes: {len(seeds)} seeds for {n} envs")
+    options = None if scenarios is None else {"scenario": list(scenarios)}
+    obs, info0 = venv.reset(seed=seeds, options=options)
+    state = None
+    start = np.ones(n, dtype=bool)
+    steps: dict[str, list] = {k: [] for k in TRACE_KEYS}
+    length = np.zeros(n, dtype=np.int64)
+    ended = np.zeros(n, dtype=bool)  # terminated, truncated or at max_steps
+    terminated = np.zeros(n, dtype=bool)
+    while not ended.all():
+        action, state = controller.predict(obs, state=state, episode_start=start, deterministic=True)
+        start = np.zeros(n, dtype=bool)
+        obs, _, term, trunc, info = venv.step(np.asarray(action, dtype=np.float32).reshape(n, -1))
+        for k in TRACE_KEYS:
+            steps[k].append(info[k])
+        live = ~ended
+        length[live] += 1
+        terminated |= live & term
+        ended |= live & (term | trunc)
+        if max_steps is not None:
+            ended |= length >= max_steps
+    columns = {k: np.asarray(v, dtype=float) for k, v in steps.items()}  # (steps, n)
+    dt = venv.nameplate.dt
+    episodes = []
+    for i in range(n):
+        arrays = {k: np.ascontiguousarray(c[:length[i], i]) for k, c in columns.items()}
+        record = {"scenario": str(info0["scenario"][i]), "seed": seeds[i]}
+        record.update(episode_metrics(arrays, dt, terminated=bool(terminated[i])))
+        episodes.append(Episode(record, arrays))
+    return episodes
+
+
+def batch_invariant(controller) -> bool:
+    """Whether ``controller`` computes each row of a batched ``predict`` as it would alone, bit for bit: the
+    shipped baselines and bases (elementwise numpy), SB3 policies evaluated by :class:`agents.rl.SB3Policy`'s
+    row-wise forward pass and residual compositions of both. A controller says so with a
+    ``batch_invariant`` attribute; without one it is run one episode at a time."""
+    return bool(getattr(controller, "batch_invariant", False))
+
+
 def adhesion_events(t: np.ndarray, f_peak: np.ndarray, drop: float | None = None, rise: float | None = None,
                     window_s: float = DROP_WINDOW_S) -> list[int]:
     """Indices where the peak force has fallen by at least ``drop`` (a fraction), or risen by at least

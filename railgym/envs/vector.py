@@ -5,6 +5,9 @@
 single env; sub-env ``i`` reset with seed ``s`` follows the same random streams as a single env reset with
 ``s + i``, so the two agree step for step (a test). Autoreset: next step (``AutoresetMode.NEXT_STEP``):
 the step after an episode ends resets that sub-env, ignores its action and returns reward 0.
+``reset(options={"scenario": spec})`` starts every sub-env on ``spec`` (what the single env's reset
+option takes), ``options={"scenario": [spec_0, ..., spec_N-1]}`` sub-env ``i`` on ``spec_i``; an autoreset
+draws from the env's ``scenario`` option again.
 ``parallel=True`` spreads the batch's physics over numba's threads (identical numbers). It is opt-in and
 never chosen automatically: on a 2-vCPU VM shared with other jobs it ran 5-15x slower than serial for every
 N measured (2, 4, 8, 32; ``benchmarks/bench_env.py``), since each step's thread barrier waits for a core.
@@ -47,12 +50,29 @@ class ReAdhesionVectorEnv(VectorEnv):
         self._ready = False
         self.spec = None
 
-    def _reset_index(self, i: int, seed: int | None) -> None:
+    def _reset_index(self, i: int, seed: int | None, scenario=None) -> None:
         if seed is not None:
             self._np_randoms[i], _ = seeding.np_random(seed)
         scen_rng, sensor_rng = spawn_rngs(self._np_randoms[i])
         self._sensor_rngs[i] = sensor_rng
-        self.core.reset_one(i, scen_rng, sensor_rng)
+        if scenario is not None:  # as the single env's reset option: "random" draws from this reset's stream
+            from railgym.scenarios import get_scenario
+
+            scenario = get_scenario(scenario, rng=scen_rng)
+        self.core.reset_one(i, scen_rng, sensor_rng, scenario)
+
+    def _scenario_options(self, options) -> list:
+        if not options:
+            return [None] * self.num_envs
+        unknown = sorted(set(options) - {"scenario"})
+        if unknown:
+            raise ValueError(f"ReAdhesionVectorEnv.reset options: unknown key(s) {unknown}; allowed: ['scenario']")
+        spec = options["scenario"]
+        if isinstance(spec, (list, tuple)):
+            if len(spec) != self.num_envs:
+                raise ValueError(f"reset: options['scenario'] lists {len(spec)} scenarios for {self.num_envs} envs")
+            return list(spec)
+        return [spec] * self.num_envs
 
     @property
     def nameplate(self) -> Nameplate:
@@ -62,8 +82,7 @@ class ReAdhesionVectorEnv(VectorEnv):
     def reset(self, *, seed=None, options=None):
         # A reset that fails leaves the env unusable until a reset succeeds.
         self._ready = False
-        if options:
-            raise ValueError("ReAdhesionVectorEnv.reset takes no options")
+        scenarios = self._scenario_options(options)
         if seed is None:
             seeds = [None] * self.num_envs
         elif isinstance(seed, int):
@@ -75,7 +94,7 @@ class ReAdhesionVectorEnv(VectorEnv):
         if self._sensor_rngs is None:
             self._sensor_rngs = [None] * self.num_envs
         for i, s in enumerate(seeds):
-            self._reset_index(i, s)
+            self._reset_index(i, s, scenarios[i])
         self._autoreset[:] = False
         self._ready = True
         obs = self.core.observation(np.arange(self.num_envs))

@@ -193,7 +193,7 @@ def run(factories, scenarios, seeds, out="out/benchmark", episodes: int = 1, pro
     summary["phases"] = phase_summary(records, labels)
     summary["wall_time_s"] = wall
     summary["n_episodes"] = len(records)
-    summary["backend"] = {"name": backend, "jobs": jobs}
+    summary["backend"] = {"name": backend, "jobs": jobs, "batch_size": backend_options.get("batch_size")}
     table = markdown_report(records, labels, order, summary, reference)
     write_text(out / "results.md", table)
     write_json(out / "summary.json", summary)

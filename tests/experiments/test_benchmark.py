@@ -56,7 +56,7 @@ def test_process_pool_records_equal_serial_bit_for_bit(serial):
 def test_ray_local_records_equal_serial_bit_for_bit(serial):
     ray = pytest.importorskip("ray")
     t0 = time.perf_counter()
-    recs, _ = _records("ray", 2, chunk_size=3)
+    recs, _ = _records("ray", 2, batch_size=3)
     assert not ray.is_initialized()  # the executor shut down the instance it started
     assert json.dumps(recs) == json.dumps(serial[0]), f"ray run took {time.perf_counter() - t0:.0f} s"
 
