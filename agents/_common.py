@@ -62,6 +62,13 @@ class Scales:
         return np.minimum(1.0, self.p_max / np.maximum(np.abs(omega_m), 1e-6) / self.t_max)
 
 
+def phasor(window: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """``window @ basis`` (one DFT bin of each row of a real ``(n, N)`` window) as a sum of products over
+    each row, so that a row's result does not depend on the rows beside it (BLAS's matrix-vector product
+    rounds a row alone differently from a row in a batch)."""
+    return (window * basis.real).sum(axis=1) + 1j * (window * basis.imag).sum(axis=1)
+
+
 def as_batch(obs, obs_dim: int) -> np.ndarray:
     """Observations as a float64 ``(n_env, obs_dim)`` array of the newest frame (stacked history is
     newest first, so the first ``obs_dim`` entries are the current frame)."""

@@ -86,6 +86,7 @@ from agents._common import (
     as_batch,
     batch_state,
     ground_speed_creepage,
+    phasor,
 )
 
 V_NOISE_START = 0.05  # m/s: the ground-speed noise assumed until the tracker's innovations have measured it
@@ -214,8 +215,8 @@ class AdaptiveCreep:
         st["xs"][rows, k] = xi
         st["dm"][rows, k] = np.where(first, 0.0, lm - st["lm"])
         clean = np.where(reset, 0, st["clean"] + 1)
-        xph = (st["dx"] @ self.basis) / np.maximum(st["xs"].mean(axis=1), 1e-4)
-        mph = (st["dm"] @ self.basis) * self.lag
+        xph = phasor(st["dx"], self.basis) / np.maximum(st["xs"].mean(axis=1), 1e-4)
+        mph = phasor(st["dm"], self.basis) * self.lag
         x2 = np.abs(xph) ** 2
         # |X| of a pure dither of amplitude a in ln xi: the DFT of its differences has magnitude
         # a |1 - exp(-j Omega dt)| N / 2.

@@ -52,6 +52,7 @@ from agents._common import (
     SlipDetector,
     as_batch,
     batch_state,
+    phasor,
 )
 
 NORMAL, RECOVER, RAMP = 0, 1, 2
@@ -285,8 +286,8 @@ class SensorlessPI:
         slot = k % self.n_win
         st["buf_w"][rows, slot] = w - st["w_prev"]
         st["buf_f"][rows, slot] = f - st["f_prev"]
-        sw = (st["buf_w"] @ self.phase) * self.to_amp  # speed phasor at the dither frequency [rad/s]
-        sf = (st["buf_f"] @ self.phase) * self.to_amp * self.lag_comp  # force phasor, EKF lag undone [N]
+        sw = phasor(st["buf_w"], self.phase) * self.to_amp  # speed phasor at the dither frequency [rad/s]
+        sf = phasor(st["buf_f"], self.phase) * self.to_amp * self.lag_comp  # force phasor, EKF lag undone [N]
         w_amp, f_amp = np.abs(sw), np.abs(sf)
         k_re = np.real(sf * np.conj(sw)) / np.maximum(w_amp**2, 1e-12)  # in-phase dF_a/d omega_m [N s/rad]
         k_low = f_amp / (w_amp + p.w_noise)  # a lower bound on |dF/dw| that speed noise cannot inflate

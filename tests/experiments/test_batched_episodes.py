@@ -183,3 +183,15 @@ def test_policies_without_a_numpy_actor_use_the_model(tmp_path):
     assert not pol.batch_invariant
     x = np.zeros((2, 3))
     np.testing.assert_array_equal(pol.predict(x)[0], np.clip(model.predict(x, deterministic=True)[0], -1, 1))
+
+
+def test_the_dither_phasor_of_a_row_does_not_depend_on_the_batch():
+    from agents._common import phasor
+
+    rng = np.random.default_rng(3)
+    basis = np.exp(-2j * np.pi / 20 * np.arange(20))
+    for n in (1, 2, 3, 7, 32, 33, 200):
+        window = rng.normal(size=(n, 20))
+        rows = np.concatenate([phasor(window[i:i + 1], basis) for i in range(n)])
+        np.testing.assert_array_equal(phasor(window, basis), rows)
+        np.testing.assert_allclose(phasor(window, basis), window @ basis, rtol=0, atol=1e-13)
