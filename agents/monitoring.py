@@ -67,20 +67,6 @@ class EpisodeMetrics(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
-class _RewardSum(gym.Wrapper):
-    """Sums the env's reward over an episode (the benchmark's runner returns metrics, not the return)."""
-
-    def reset(self, **kw):
-        self.episode_return, self.episode_length = 0.0, 0
-        return self.env.reset(**kw)
-
-    def step(self, action):
-        out = self.env.step(action)
-        self.episode_return += float(out[1])
-        self.episode_length += 1
-        return out
-
-
 class RunCallback(BaseCallback):
     """Evaluation, best model and checkpoints of one run, at rollout boundaries (see the module doc)."""
 
@@ -96,6 +82,7 @@ class RunCallback(BaseCallback):
         self.last_eval = 0
         self.last_save = 0
         self._eval_env = None
+        self._eval_venv = None
         self._base = None
 
     # --- state -------------------------------------------------------------------------------------
@@ -159,26 +146,36 @@ class RunCallback(BaseCallback):
             self._base = make_controller(spec.base, self._env())
         return ResidualPolicy(self._base, pol, spec)
 
+    def _env_kwargs(self) -> dict:
+        from railgym.experiments.benchmark import BASE_ENV
+
+        # The benchmark's settings (EKF, 10 ms, no early termination) on the run's env options.
+        return {**self.env_kwargs, **{k: v for k, v in BASE_ENV.items() if k != "preset"}}
+
     def _env(self):
         if self._eval_env is None:
-            from railgym.experiments.benchmark import BASE_ENV
-
-            # The benchmark's settings (EKF, 10 ms, no early termination) on the run's env options.
-            kw = {**self.env_kwargs, **{k: v for k, v in BASE_ENV.items() if k != "preset"}}
-            self._eval_env = _RewardSum(gym.make("railgym/ReAdhesion-v0", **kw))
+            self._eval_env = gym.make("railgym/ReAdhesion-v0", **self._env_kwargs())
         return self._eval_env
 
-    def evaluate(self, steps: int) -> dict:
-        from railgym.evaluation import run_episode
+    def _episodes(self, pol) -> list:
+        """The validation episodes (seed 0), in one batch on a vector env when the policy allows it (the same
+        numbers as one at a time, several times faster)."""
+        from railgym.evaluation import batch_invariant, run_episode, run_episodes
 
-        pol, env = self._policy(), self._env()
-        rets, lens, utils, pasts = [], [], [], []
-        for scen in self.scenarios:
-            ep = run_episode(pol, env, seed=0, scenario=scen)
-            rets.append(env.episode_return)
-            lens.append(env.episode_length)
-            utils.append(ep.record["utilisation"])
-            pasts.append(ep.record["time_past_peak_frac"])
+        if len(self.scenarios) > 1 and batch_invariant(pol):
+            if self._eval_venv is None:
+                from railgym.envs.vector import ReAdhesionVectorEnv
+
+                self._eval_venv = ReAdhesionVectorEnv(num_envs=len(self.scenarios), **self._env_kwargs())
+            return run_episodes(pol, self._eval_venv, [0] * len(self.scenarios), self.scenarios)
+        return [run_episode(pol, self._env(), seed=0, scenario=scen) for scen in self.scenarios]
+
+    def evaluate(self, steps: int) -> dict:
+        eps = self._episodes(self._policy())
+        rets = [e.episode_return for e in eps]
+        lens = [len(e.trace["time_s"]) for e in eps]
+        utils = [e.record["utilisation"] for e in eps]
+        pasts = [e.record["time_past_peak_frac"] for e in eps]
         out = {"mean_reward": float(np.mean(rets)), "utilisation": float(np.mean(utils)),
                "time_past_peak_frac": float(np.mean(pasts)), "ep_length": float(np.mean(lens))}
         self.evals["timesteps"].append(steps)

@@ -55,10 +55,12 @@ MIN_ACHIEVABLE_NS = 1e-6  # [N s] below this achievable impulse the utilisation 
 
 @dataclass
 class Episode:
-    """One evaluated episode: its record (metrics and labels) and the per-step trace."""
+    """One evaluated episode: its record (metrics and labels), the per-step trace and the sum of the env's
+    rewards (the episode return; its length is ``len(trace["time_s"])``)."""
 
     record: dict
     trace: dict[str, np.ndarray]
+    episode_return: float = float("nan")
 
 
 def run_episode(controller, env: gym.Env, seed: int, scenario=None, max_steps: int | None = None) -> Episode:
@@ -69,11 +71,13 @@ def run_episode(controller, env: gym.Env, seed: int, scenario=None, max_steps: i
     start = np.array([True])
     trace: dict[str, list] = {k: [] for k in TRACE_KEYS}
     n = 0
+    ret = 0.0
     terminated = False
     while True:
         action, state = controller.predict(obs[None, :], state=state, episode_start=start, deterministic=True)
         start = np.array([False])
-        obs, _, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32).reshape(-1))
+        obs, reward, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32).reshape(-1))
+        ret += float(reward)
         for k in TRACE_KEYS:
             trace[k].append(info[k])
         n += 1
@@ -83,7 +87,7 @@ def run_episode(controller, env: gym.Env, seed: int, scenario=None, max_steps: i
     dt = env.unwrapped.nameplate.dt
     record = {"scenario": info0["scenario"], "seed": int(seed)}
     record.update(episode_metrics(arrays, dt, terminated=bool(terminated)))
-    return Episode(record, arrays)
+    return Episode(record, arrays, ret)
 
 
 def run_episodes(controller, venv, seeds, scenarios=None, max_steps: int | None = None) -> list[Episode]:
@@ -108,13 +112,15 @@ def run_episodes(controller, venv, seeds, scenarios=None, max_steps: int | None 
     length = np.zeros(n, dtype=np.int64)
     ended = np.zeros(n, dtype=bool)  # terminated, truncated or at max_steps
     terminated = np.zeros(n, dtype=bool)
+    ret = np.zeros(n)
     while not ended.all():
         action, state = controller.predict(obs, state=state, episode_start=start, deterministic=True)
         start = np.zeros(n, dtype=bool)
-        obs, _, term, trunc, info = venv.step(np.asarray(action, dtype=np.float32).reshape(n, -1))
+        obs, reward, term, trunc, info = venv.step(np.asarray(action, dtype=np.float32).reshape(n, -1))
         for k in TRACE_KEYS:
             steps[k].append(info[k])
         live = ~ended
+        ret = np.where(live, ret + reward, ret)
         length[live] += 1
         terminated |= live & term
         ended |= live & (term | trunc)
@@ -127,7 +133,7 @@ def run_episodes(controller, venv, seeds, scenarios=None, max_steps: int | None 
         arrays = {k: np.ascontiguousarray(c[:length[i], i]) for k, c in columns.items()}
         record = {"scenario": str(info0["scenario"][i]), "seed": seeds[i]}
         record.update(episode_metrics(arrays, dt, terminated=bool(terminated[i])))
-        episodes.append(Episode(record, arrays))
+        episodes.append(Episode(record, arrays, float(ret[i])))
     return episodes
 
 
