@@ -117,7 +117,7 @@ class SB3Policy:
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
         if deterministic and self._actor is not None:
-            action = _rowwise_forward(self._actor, self.normalise(obs).astype(np.float32))
+            action = _rowwise_forward(self._actor, self.normalise(obs))  # cast to float32 inside
             low, high = self.model.action_space.low, self.model.action_space.high
             return np.clip(np.clip(action, low, high), -1.0, 1.0).reshape(obs.shape[0], -1), state
         action, state = self.model.predict(self.normalise(obs), state=state, episode_start=episode_start,
