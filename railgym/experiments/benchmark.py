@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from railgym.experiments import statistics
-from railgym.experiments.executors import EpisodeJob, execute
+from railgym.experiments.executors import EpisodeJob, auto_batch_size, execute
 from railgym.experiments.phases import PHASES
 from railgym.io import save_figure, write_csv_records, write_json, write_text
 from railgym.scenarios import HELD_OUT_SEEDS
@@ -171,6 +171,8 @@ def run(factories, scenarios, seeds, out="out/benchmark", episodes: int = 1, pro
     records: list[dict | None] = [None] * len(job_list)
     keep: dict[tuple[str, str], tuple[dict, dict]] = {}
     t0 = time.perf_counter()
+    if backend_options.get("batch_size") is None:  # the size execute() would choose, so that the summary names it
+        backend_options["batch_size"] = auto_batch_size(len(job_list), jobs)
     for index, rec, trace in execute(job_list, by_label, BASE_ENV, backend=backend, n_jobs=jobs, **backend_options):
         records[index] = rec
         if trace is not None:
@@ -193,7 +195,7 @@ def run(factories, scenarios, seeds, out="out/benchmark", episodes: int = 1, pro
     summary["phases"] = phase_summary(records, labels)
     summary["wall_time_s"] = wall
     summary["n_episodes"] = len(records)
-    summary["backend"] = {"name": backend, "jobs": jobs, "batch_size": backend_options.get("batch_size")}
+    summary["backend"] = {"name": backend, "jobs": jobs, "batch_size": backend_options["batch_size"]}
     table = markdown_report(records, labels, order, summary, reference)
     write_text(out / "results.md", table)
     write_json(out / "summary.json", summary)
