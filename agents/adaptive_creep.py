@@ -35,13 +35,32 @@ Law (per env, every control period ``dt``)
    smallest peak creepage (0.014 at 25 m/s); at a few m/s every curve's peak lies at several times that
    (0.036 at 4 m/s on very-low rail, 0.25 on dry), where a fixed target of 0.008-0.015 is a slip speed
    below the ground-speed sensor's noise, and the seeker climbs from the stable side of the new peak.
-7. **Creep PI** on ``xi*`` (log domain, anti-windup by clamping to the demand), as in :mod:`agents.creep_pi`.
+7. **Low-rail cap.** The centre stays below ``f_cap xi_low(V) (mu_hold / mu_low)^cap_exponent`` (``mu_hold``:
+   the leaky peak-hold of the EKF's adhesion coefficient of step 5, taken as ``mu_low`` where lower;
+   ``mu_low`` 0.024, the lowest rail's peak adhesion coefficient). On the Polach curves the peak creepage
+   shrinks with the adhesion: over the rails of the random scenarios' family (the named ones and ``mu_0``
+   0.03-0.55, ``k_S`` 0.3-0.5, ``D`` 0.1-0.6, ``B`` 0.2-0.6, from 2 to 30 m/s) those whose peak coefficient is
+   0.022-0.026 peak at 0.77-1.0 ``xi_low(V)`` (1.0 in the median), those at 0.038-0.045 at 1.0 or more, at
+   0.1 at 1.5 or more. With the defaults, at each named rail's peak coefficient from 3 to 30 m/s, the cap is
+   0.76-0.86 of the peak creepage on very-low rail, 0.91-1.11 on low rail, 1.9-2.2 on wet and 1.0-1.9 on dry
+   rail, where the centre (about half the peak creepage) does not reach it.
+   It binds where the elasticity estimate is at its noisiest: on very-low rail at speed the dither's force
+   swing is about 40 N of a 1.3 kN force, and the estimate's spread over 1 s (0.2-0.4 at 20 m/s, against the
+   set-point 0.11) lets the centre wander past the peak.
+8. **Creep PI** on ``xi*`` (log domain, anti-windup by clamping to the demand), as in :mod:`agents.creep_pi`.
 
 Choices (tuned only on validation scenarios: first random:100000-100029 and the named paper,
 dry_to_very_low, leaves, oil, low and dry, checked on random:100030-100099; the speed-scaled targets and
 the wheel-speed phasor on random:100000-100199. The README's Results section has the held-out figures;
 the documentation's tuning notes list every setting measured):
 
+* The low-rail cap (``f_cap`` 0.75, ``cap_exponent`` 1) with ``E*`` 0.11, against the law without it
+  and ``E*`` 0.12 (utilisation / time past the peak): on random:100000-100199 0.933 / 0.74 % against
+  0.929 / 1.06 %; checked on random:100200-100399 (0.934 / 0.61 % against 0.931 / 1.07 %) and on the
+  eight named scenarios x 3 seeds (0.934 / 0.60 % against 0.930 / 0.63 %). With ``E*`` 0.12 the cap alone
+  halved the time past the peak at the same utilisation (0.929 / 0.58 %), where no setting of the seeker
+  did (the tuning notes); ``f_cap`` 0.6-0.9 and ``cap_exponent`` 2 measured 0.926-0.930 / 0.54-0.72 % there,
+  and with ``E*`` 0.10 ``f_cap`` 0.9 or ``cap_exponent`` 2 let more past the peak (1.23-1.25 % against 0.96 %).
 * The speed-scaled targets (``f_start`` 0.8, ``f_restart`` 0.5, ``f_min`` 0.4 of ``xi_low(V)``) and the
   wheel-speed phasor: on random:100000-100199 the fixed targets (0.015 / 0.008 / 0.006) measured 0.916
   utilisation with 1.09 % of the time past the peak, 0.929 / 1.06 % with both. Below about 6 m/s the fixed
@@ -50,9 +69,10 @@ the documentation's tuning notes list every setting measured):
   attenuates the ratio: -25 % with a 0.1 m/s noise at 5 m/s on a synthetic curve) and stayed there for
   seconds (utilisation 0.32-0.78 in the worst episodes).
 * The force for the elasticity is the EKF's adhesion estimate with its 57 ms lag undone at the dither
-  frequency (``force="ekf"``), with ``E*`` = 0.12 (about half the peak creepage, 95 % of the peak force).
-  The shaft balance ``T_applied - J_eqv dw/dt`` (``force="torque_balance"``) is noisier: it needs ``E*``
-  0.08 for the same operating point (0.929 utilisation / 1.0 % past the peak against 0.931 / 0.9 %).
+  frequency (``force="ekf"``), with ``E*`` = 0.11 (about half the peak creepage, 95 % of the peak force;
+  0.12 before the low-rail cap). The shaft balance ``T_applied - J_eqv dw/dt`` (``force="torque_balance"``)
+  is noisier: it needs ``E*`` 0.08 for the same operating point (0.929 utilisation / 1.0 % past the peak
+  against 0.931 / 0.9 %, without the cap).
 * The restart below the centre after a slip: restarting at the start-up target (0.012-0.015) put the
   dithered target past the peak on very-low rail at speed (0.81-1.34 of it) until the first clean window;
   a lower restart (0.008 then, ``f_restart`` 0.5 now) cut the time past the peak on random:100000-100029
@@ -100,7 +120,7 @@ class AdaptiveCreep:
     env_kwargs = {"ground_speed_sensor": True}
     information = "ground_speed"
 
-    def __init__(self, scales: Scales, *, e_target: float = 0.12, k_e: float = 1.0, rate_up: float = 8.0,
+    def __init__(self, scales: Scales, *, e_target: float = 0.11, k_e: float = 1.0, rate_up: float = 8.0,
                  rate_down: float = 3.0, dither: float = 0.25, f_dither: float = 5.0, tau_f: float = 0.057,
                  x_min: float = 0.2, runaway: float = 1.5, runaway_abs: float = 0.006, brake: float = 0.3,
                  xi_start: float = 0.015, xi_restart: float = 0.008, xi_min: float = 0.006, xi_max: float = 0.4,
@@ -108,7 +128,8 @@ class AdaptiveCreep:
                  f_min: float = 0.4, runaway_sigma: float = 4.0, noise_tau: float = 1.0,
                  retreat_past: bool = False, kp: float = 0.6, ki: float = 6.0, err_clip: float = 5.0,
                  alpha: float = 0.08, beta: float = 0.002, v_min: float = 1.0, u_min: float = 0.01,
-                 u_start: float = 0.02, drop_detect: float = 0.15, drop_leak: float = 0.5):
+                 u_start: float = 0.02, drop_detect: float = 0.15, drop_leak: float = 0.5, f_cap: float = 0.75,
+                 cap_exponent: float = 1.0, mu_low: float = 0.024):
         if scales.obs_dim <= GROUND_SPEED:
             raise ValueError("AdaptiveCreep needs the ground-speed sensor: make the env with ground_speed_sensor=True")
         self.s = scales
@@ -142,6 +163,15 @@ class AdaptiveCreep:
                              f"f_min={f_min!r}, f_restart={f_restart!r}, f_start={f_start!r}")
         if not 0.0 <= runaway_sigma <= 20.0:
             raise ValueError(f"AdaptiveCreep: runaway_sigma must be in [0, 20] (0 turns it off), got {runaway_sigma!r}")
+        if not 0.0 <= f_cap <= 10.0:
+            raise ValueError(f"AdaptiveCreep: f_cap must be in [0, 10] (0 turns the low-rail cap off), got {f_cap!r}")
+        if not 0.0 <= cap_exponent <= 4.0:
+            raise ValueError(f"AdaptiveCreep: cap_exponent must be in [0, 4], got {cap_exponent!r}")
+        if not 0.0 < mu_low <= 1.0:
+            raise ValueError(f"AdaptiveCreep: mu_low must be in (0, 1], got {mu_low!r}")
+        if f_cap > 0.0 and xi_peak_low == 0.0:
+            raise ValueError("AdaptiveCreep: the low-rail cap (f_cap > 0) scales with xi_peak_low: set "
+                             "xi_peak_low > 0 or f_cap=0")
         if not noise_tau > 0.0:
             raise ValueError(f"AdaptiveCreep: noise_tau must be > 0 s, got {noise_tau!r}")
         self.xi_peak_low, self.f_start, self.f_restart, self.f_min = (float(xi_peak_low), float(f_start),
@@ -157,6 +187,7 @@ class AdaptiveCreep:
         if force not in ("ekf", "torque_balance"):
             raise ValueError(f"AdaptiveCreep: force must be 'ekf' or 'torque_balance', got {force!r}")
         self.force = force
+        self.f_cap, self.cap_exponent, self.ln_mu_low = float(f_cap), float(cap_exponent), float(np.log(mu_low))
         self.brake = float(brake)
         if force == "torque_balance":
             self.lag = 1.0 + 0.0j
@@ -177,6 +208,19 @@ class AdaptiveCreep:
     def _ln_target(self, frac, xi_low, ln_lo):
         """``ln(frac xi_low)``, kept within ``[ln_lo, ln_max]``."""
         return np.log(np.clip(frac * xi_low, np.exp(ln_lo), np.exp(self.ln_max)))
+
+    def _ln_cap(self, xi_low, ln_mu):
+        """``ln(f_cap xi_low (mu / mu_low)^cap_exponent)``, with ``mu`` taken as ``mu_low`` where lower."""
+        return np.log(self.f_cap * xi_low) + self.cap_exponent * np.maximum(ln_mu - self.ln_mu_low, 0.0)
+
+    def creep_cap(self, speed, mu):
+        """The low-rail cap on the target's centre at vehicle speed ``speed`` [m/s] with the adhesion
+        coefficient ``mu`` (the module docstring's step 7); ``inf`` with the cap off (``f_cap=0``)."""
+        speed, mu = np.asarray(speed, dtype=float), np.asarray(mu, dtype=float)
+        if self.f_cap == 0.0:
+            return np.full(np.broadcast(speed, mu).shape, np.inf)
+        xi_low = self.xi_peak_low / np.sqrt(np.maximum(np.abs(speed), self.v_min))
+        return np.exp(self._ln_cap(xi_low, np.log(np.maximum(mu, 1e-12))))
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         s = self.s
@@ -233,13 +277,17 @@ class AdaptiveCreep:
         ln_xc = np.where(valid, ln_xc + rate, ln_xc)
         margin = np.maximum(self.runaway_abs, self.runaway_sigma * sigma_xi)
         runaway = (xi > np.maximum(self.runaway * st["target"], st["target"] + margin)) & ~reset
+        # The leaky peak-hold of the EKF's ln mu (for the drop test and the low-rail cap).
+        hold = np.where(reset, ln_mu_ekf, np.maximum(ln_mu_ekf, st["mu_hold"] - self.drop_leak))
         if self.drop_detect > 0.0:  # an adhesion drop: the EKF's mu falls well below its recent peak-hold
-            hold = np.where(reset, ln_mu_ekf, np.maximum(ln_mu_ekf, st["mu_hold"] - self.drop_leak))
             dropped = (ln_mu_ekf < hold - self.drop_detect) & ~reset
             runaway = runaway | dropped
-            st["mu_hold"] = np.where(dropped, ln_mu_ekf, hold)
+            hold = np.where(dropped, ln_mu_ekf, hold)
+        st["mu_hold"] = hold
         ln_xc = np.where(runaway, np.minimum(ln_xc, ln_restart), ln_xc)
         clean = np.where(runaway, 0, clean)  # the window restarts after the slip
+        if self.f_cap > 0.0:  # low rail: no further than its peak creepage allows
+            ln_xc = np.minimum(ln_xc, self._ln_cap(xi_low, st["mu_hold"]))
         ln_xc = np.clip(ln_xc, ln_floor, self.ln_max)
         phase = self.omega * s.dt * (st["k"] + 1)
         target = np.exp(ln_xc + self.dither * np.sin(phase))

@@ -189,16 +189,23 @@ def test_runaway_margin_follows_the_measured_noise():
 
 
 def test_speed_scaled_start_target():
+    """The start target is 0.8 xi_low(V) (at least 0.015); with the low-rail cap, no more than the cap at
+    the start's adhesion (below mu_low: 0.75 xi_low(V), left of every rail's peak)."""
     env = ReAdhesionEnv(**BASE, ground_speed_sensor=True)
-    ctl = AdaptiveCreep.from_env(env)
-    from agents._common import GROUND_SPEED
+    from agents._common import ADHESION, GROUND_SPEED
 
-    for scen in ("dry", "very_low"):
-        obs, _ = env.reset(seed=0, options={"scenario": scen})
-        _, state = ctl.predict(obs[None, :], state=None, episode_start=np.array([True]))
-        v = obs[GROUND_SPEED] * ctl.s.v_scale
-        expect = min(max(0.015, 0.8 * 0.071 / np.sqrt(max(v, 1.0))), 0.4)
-        assert np.exp(state["ln_xc"][0]) == pytest.approx(expect, rel=1e-6)
+    for f_cap in (0.0, 0.75):
+        ctl = AdaptiveCreep.from_env(env, f_cap=f_cap)
+        for scen in ("dry", "very_low"):
+            obs, _ = env.reset(seed=0, options={"scenario": scen})
+            _, state = ctl.predict(obs[None, :], state=None, episode_start=np.array([True]))
+            v = obs[GROUND_SPEED] * ctl.s.v_scale
+            xi_low = 0.071 / np.sqrt(max(v, 1.0))
+            expect = min(max(0.015, 0.8 * xi_low), 0.4)
+            if f_cap:
+                assert obs[ADHESION] < 0.024
+                expect = min(expect, f_cap * xi_low)
+            assert np.exp(state["ln_xc"][0]) == pytest.approx(expect, rel=1e-6)
 
 
 def test_adaptive_rejects_restart_and_drop_settings_out_of_range():
@@ -213,3 +220,58 @@ def test_adaptive_rejects_restart_and_drop_settings_out_of_range():
         AdaptiveCreep.from_env(env, xi_peak_low=-0.01)
     with pytest.raises(ValueError, match="runaway_sigma"):
         AdaptiveCreep.from_env(env, runaway_sigma=-1.0)
+
+
+def test_low_rail_cap_against_the_polach_peaks():
+    """The low-rail cap, at each rail's peak adhesion coefficient, lies left of the very-low peak, about at
+    the low peak and at or beyond the peaks of wet and dry rail (where the centre, at about half the peak
+    creepage, never reaches it), from 5 to 30 m/s."""
+    from railgym.physics.contact import ContactParams, peak
+
+    env = ReAdhesionEnv(**BASE, ground_speed_sensor=True)
+    ctl = AdaptiveCreep.from_env(env)
+    f_n = ContactParams.paper().f_n
+    for v in (5.0, 10.0, 20.0, 30.0):
+        for rail, lo, hi in (("very_low", 0.7, 0.9), ("low", 0.85, 1.15), ("wet", 1.8, np.inf), ("dry", 1.0, np.inf)):
+            xi_pk, f_pk = peak(rail, v)
+            cap = float(ctl.creep_cap(v, f_pk / f_n))
+            assert lo * xi_pk <= cap <= hi * xi_pk, (rail, v, cap / xi_pk)
+    off = AdaptiveCreep.from_env(env, f_cap=0.0)
+    assert np.all(np.isinf(off.creep_cap([5.0, 20.0], 0.03)))
+
+
+def test_low_rail_cap_holds_the_centre():
+    """On very-low rail at speed the target's centre never rises above the cap computed from the state
+    (the tracked speed and the peak-hold of the EKF's adhesion coefficient); without the cap it does."""
+    from railgym.scenarios import RailSchedule, Scenario
+
+    scen = Scenario("very_low_fast", RailSchedule.constant("very_low"), duration=8.0, initial_speed=22.0,
+                    vehicle_mode="dynamic")
+    env = ReAdhesionEnv(**BASE, ground_speed_sensor=True)
+    capped = AdaptiveCreep.from_env(env)
+    highest = {}
+    for f_cap in (0.75, 0.0):
+        ctl = AdaptiveCreep.from_env(env, f_cap=f_cap)
+        obs, _ = env.reset(seed=0, options={"scenario": scen})
+        state, ratios = None, []
+        for k in range(800):
+            action, state = ctl.predict(obs[None, :], state=state, episode_start=np.array([k == 0]))
+            cap = capped.creep_cap(state["v"][0], np.exp(state["mu_hold"][0]))
+            ratios.append(float(np.exp(state["ln_xc"][0]) / cap))
+            obs, *_ = env.step(action.reshape(-1))
+        highest[f_cap] = max(ratios)
+    assert highest[0.75] <= 1.0 + 1e-12
+    assert highest[0.0] > 1.05, highest
+
+
+def test_adaptive_rejects_cap_settings_out_of_range():
+    env = ReAdhesionEnv(**BASE, ground_speed_sensor=True)
+    with pytest.raises(ValueError, match="f_cap"):
+        AdaptiveCreep.from_env(env, f_cap=-0.1)
+    with pytest.raises(ValueError, match="cap_exponent"):
+        AdaptiveCreep.from_env(env, cap_exponent=5.0)
+    with pytest.raises(ValueError, match="mu_low"):
+        AdaptiveCreep.from_env(env, mu_low=0.0)
+    with pytest.raises(ValueError, match="xi_peak_low > 0"):
+        AdaptiveCreep.from_env(env, xi_peak_low=0.0)
+    AdaptiveCreep.from_env(env, xi_peak_low=0.0, f_cap=0.0)  # the speed scaling off needs the cap off
