@@ -41,12 +41,12 @@ Law (per env, every control period ``dt``)
    shrinks with the adhesion: over the rails of the random scenarios' family (the named ones and ``mu_0``
    0.03-0.55, ``k_S`` 0.3-0.5, ``D`` 0.1-0.6, ``B`` 0.2-0.6, from 2 to 30 m/s) those whose peak coefficient is
    0.022-0.026 peak at 0.77-1.0 ``xi_low(V)`` (1.0 in the median), those at 0.038-0.045 at 1.0 or more, at
-   0.1 at 1.5 or more. With the defaults, at each named rail's peak coefficient from 3 to 30 m/s, the cap is
-   0.76-0.86 of the peak creepage on very-low rail, 0.91-1.11 on low rail, 1.9-2.2 on wet and 1.0-1.9 on dry
-   rail, where the centre (about half the peak creepage) does not reach it.
-   It binds where the elasticity estimate is at its noisiest: on very-low rail at speed the dither's force
-   swing is about 40 N of a 1.3 kN force, and the estimate's spread over 1 s (0.2-0.4 at 20 m/s, against the
-   set-point 0.11) lets the centre wander past the peak.
+   0.095-0.137 at 1.49 or more (the tuning notes have the table). With the defaults, at each named rail's
+   peak coefficient from 3 to 30 m/s, the cap is 0.76-0.86 of the peak creepage on very-low rail, 0.91-1.11
+   on low rail, 1.9-2.2 on wet and 1.0-1.9 on dry rail, where the centre (about half the peak creepage)
+   does not reach it. It binds where the elasticity estimate is at its noisiest: on very-low rail at speed
+   the dither's force swing is about 40 N of a 1.3 kN force, and the estimate's spread over 1 s (0.2-0.4 at
+   20 m/s, against the set-point 0.11) lets the centre wander past the peak.
 8. **Creep PI** on ``xi*`` (log domain, anti-windup by clamping to the demand), as in :mod:`agents.creep_pi`.
 
 Choices (tuned only on validation scenarios: first random:100000-100029 and the named paper,
