@@ -12,12 +12,12 @@ This controller drives the same two levers with perfect knowledge of where the w
   beyond it.
 * **Integrator:** ``u_I <- u_I exp(climb_range clip((r_target - r) / r_target, -1, 1) dt)`` where the PI's
   slope loop runs: a climb towards newly available adhesion at up to ``climb_range`` per second, and a
-  retreat as fast when the wheel passes ``r_target``.
+  retreat at up to the same rate once the wheel is past ``r_target`` (the full rate at twice it).
 
 A sensorless policy acting through those levers knows less than this controller. Its figures show what the
 levers allow with perfect information about the curve, for this supervision law: the set-point lever
 alone (the shipped ``residual`` recipe's; ``climb_range=0``) gains nothing over the PI even with the truth,
-and the integrator lever gains about 0.03 of utilisation. The figures are in the documentation's training
+and the integrator lever gains 0.03-0.04 of utilisation. The figures are in the documentation's training
 guide ("How far supervising the PI can go"). Defaults: ``r_target`` 0.5 and ``climb_range`` 5 /s, the most
 utilisation measured at about the PI's time past the peak on validation scenarios. With ``k_s = 0`` and
 ``climb_range = 0`` it is the sensorless PI, step for step.
