@@ -1,5 +1,6 @@
 """The privileged ceiling and the adaptive ground-speed controller: the env options they need, batched
-calls equal single ones, and where they operate on the adhesion curve."""
+calls equal single ones (also for the privileged supervision bound), and where they operate on the
+adhesion curve."""
 
 from __future__ import annotations
 
@@ -8,12 +9,14 @@ import pytest
 
 from agents.adaptive_creep import AdaptiveCreep
 from agents.oracle_ceiling import OracleCeiling
+from agents.supervision_bound import PISupervisionBound
 from railgym.envs.readhesion import ReAdhesionEnv
 from railgym.evaluation import run_episode
 
 BASE = {"preset": "traction", "estimator": "ekf", "control_period": 0.01, "max_creepage": None}
 CASES = {"oracle_ceiling": (OracleCeiling, {"privileged": True}),
-         "adaptive_creep": (AdaptiveCreep, {"ground_speed_sensor": True})}
+         "adaptive_creep": (AdaptiveCreep, {"ground_speed_sensor": True}),
+         "pi_supervision_bound": (PISupervisionBound, {"privileged": True})}
 
 
 def test_each_needs_its_env_option():

@@ -1,5 +1,6 @@
-"""The privileged supervisor of the sensorless PI: it is the PI when its levers are off, each lever moves
-the PI the way the truth says, and a batch gives each row's numbers."""
+"""The privileged supervisor of the sensorless PI: it is the PI when its levers are off and each lever
+moves the PI the way the truth says (that a batch gives each row's numbers is tested with the ceiling's, in
+test_ceiling_and_adaptive.py)."""
 
 from __future__ import annotations
 
@@ -78,16 +79,3 @@ def test_levers_follow_the_true_position_on_the_curve():
         a_pi, _ = pi.predict(o[None], state, np.array([False]))
         assert np.sign(a_climb[0, 0] - a_pi[0, 0]) == -sign
 
-
-def test_batch_equals_single_calls():
-    env = ReAdhesionEnv(**BASE, privileged=True)
-    frames = _frames(120)
-    other = frames[::-1].copy()
-    sup = PISupervisionBound.from_env(env)
-    st_b = st_1 = st_2 = None
-    for k in range(frames.shape[0]):
-        start = np.array([k == 0, k == 0])
-        a_b, st_b = sup.predict(np.stack([frames[k], other[k]]), st_b, start)
-        a_1, st_1 = sup.predict(frames[k][None], st_1, start[:1])
-        a_2, st_2 = sup.predict(other[k][None], st_2, start[:1])
-        np.testing.assert_array_equal(a_b[:, 0], [a_1[0, 0], a_2[0, 0]])
