@@ -8,8 +8,9 @@
 
 Hyperparameters come from ``agents/hyperparams/<algo>.yml`` (or ``--hyperparams-file``), keyed by
 ``<env id>:<recipe>``; ``--recipe`` picks the entry (default: the file's first) and ``--hyperparams
-key:value`` overrides single entries. Recipes: ``residual`` (PPO on top of the sensorless PI, whose
-set-point it supervises: agents/residual.py), ``plain`` (the network's output is the torque command over
+key:value`` overrides single entries. Recipes: ``residual_climb`` (PPO on top of the sensorless PI, whose
+set-point and integrated torque it supervises: agents/residual.py), ``residual`` (the set-point only),
+``plain`` (the network's output is the torque command over
 the whole range), ``scratch`` (no base controller, the ``log_rate`` action design), ``scratch_probe``
 (no control law: the policy drives the log torque around the drive's dither and slope measurement,
 agents/dither_probe.py) and ``scratch_memory`` (the same on the probe with memory features).
@@ -195,9 +196,11 @@ def round_timesteps(requested: float, rollout: int) -> int:
 
 
 # --- envs ---------------------------------------------------------------------------------------------
-def make_vec_env(env_kwargs: dict, n_envs: int, seed: int, residual: dict | None = None, raw=None):
+def make_vec_env(env_kwargs: dict, n_envs: int, seed: int, residual: dict | None = None, raw=None,
+                 env_threads: int = 1):
     """The batched railgym VecEnv (+ episode metrics, VecMonitor), wrapped for residual RL when
-    ``residual`` is given. ``raw``: an existing RailVecEnv (a checkpoint's) instead of a new one."""
+    ``residual`` is given. ``raw``: an existing RailVecEnv (a checkpoint's) instead of a new one.
+    ``env_threads`` > 1 spreads the batch's physics over that many numba threads (the same numbers)."""
     from stable_baselines3.common.vec_env import VecMonitor
 
     from agents.monitoring import EPISODE_METRICS, EpisodeMetrics
@@ -206,6 +209,7 @@ def make_vec_env(env_kwargs: dict, n_envs: int, seed: int, residual: dict | None
     if raw is None:
         raw = RailVecEnv(n_envs, **env_kwargs)
         raw.seed(seed)
+    raw.core.set_threads(env_threads)
     venv = VecMonitor(EpisodeMetrics(raw), info_keywords=EPISODE_METRICS)
     if residual:
         from agents.registry import make_controller
@@ -301,8 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--algo", default=None, help=f"algorithm: {', '.join(avail)} (installed; "
                     f"{', '.join(a for a in CONTRIB_ALGOS if a not in avail) or 'none'} need sb3-contrib); "
                     "default ppo")
-    ap.add_argument("--recipe", default=None, help="hyperparameter entry <env>:<recipe> (ppo: residual, plain, "
-                    "scratch, scratch_probe; default: the file's first)")
+    ap.add_argument("--recipe", default=None, help="hyperparameter entry <env>:<recipe> (ppo: residual_climb, "
+                    "residual, plain, scratch, scratch_probe, scratch_memory; default: the file's first)")
     ap.add_argument("--env", default=ENV_ID)
     ap.add_argument("--env-kwargs", nargs="*", help="env options as key:value (YAML values)")
     ap.add_argument("--hyperparams", nargs="*", help="hyperparameter overrides as key:value (YAML values)")
@@ -337,6 +341,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--torch-threads", type=int, default=1,
                     help="torch CPU threads (default 1: the small networks gain nothing from more, and a "
                          "busy second core slows a multi-threaded learner many times)")
+    ap.add_argument("--env-threads", type=int, default=1,
+                    help="threads for the envs' compiled physics step (default 1; 2 on a 2-core machine runs a "
+                         "single training job's envs on both cores: identical numbers, not with --jobs 2)")
     ap.add_argument("--torch-deterministic", action="store_true",
                     help="torch.use_deterministic_algorithms(True)")
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True,
@@ -351,7 +358,7 @@ def _check(ap, args) -> None:
     if args.algo in CONTRIB_ALGOS and args.algo not in installed_algos():
         ap.error(f"--algo {args.algo} needs sb3-contrib, which is not installed (pip install sb3-contrib); "
                  f"installed: {', '.join(installed_algos())}")
-    for name in ("n_envs", "torch_threads", "jobs"):
+    for name in ("n_envs", "torch_threads", "env_threads", "jobs"):
         v = getattr(args, name)
         if v is not None and v < 1:
             ap.error(f"--{name.replace('_', '-')} must be >= 1, got {v}")
@@ -511,7 +518,8 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
 
     set_random_seed(seed)
     state = ck.load_pickle(ckpt[1] / "state.pkl") if ckpt else None
-    env = make_vec_env(env_kwargs, n_envs, seed, residual, raw=state["env"]["raw"] if state else None)
+    env = make_vec_env(env_kwargs, n_envs, seed, residual, raw=state["env"]["raw"] if state else None,
+                       env_threads=args.env_threads)
     if normalize:
         if ckpt:
             env = VecNormalize.load(str(ckpt[1] / "vecnormalize.pkl"), env)

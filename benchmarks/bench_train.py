@@ -3,14 +3,16 @@
     python benchmarks/bench_train.py                     # writes benchmarks/results/train.json
     python benchmarks/bench_train.py --rollouts 4 --torch-threads 2
     python benchmarks/bench_train.py --n-envs 8 --n-steps 1024 --out benchmarks/results/train_8x1024.json
+    python benchmarks/bench_train.py --env-threads 2 --out benchmarks/results/train_env2.json
 
-Trains the shipped recipe (agents/hyperparams/ppo.yml, ``residual``: 16 envs, rollouts of 512 x 16 steps,
-5 epochs of minibatches of 256, the sensorless PI as base) for ``--rollouts`` rollouts after one warm-up
-rollout (numba kernels and torch warm), and reports env steps per wall second including the policy
-updates: once as it is ("quiet"), and once with another process spinning on a CPU core ("loaded"; a
+Trains the shipped recipe (agents/hyperparams/ppo.yml, its first entry ``residual_climb``: 16 envs,
+rollouts of 512 x 16 steps, 5 epochs of minibatches of 256, the sensorless PI as base) for ``--rollouts``
+rollouts after one warm-up rollout (numba kernels and torch warm), and reports env steps per wall second
+including the policy updates: once as it is ("quiet"), and once with another process spinning on a CPU core ("loaded"; a
 Python busy loop, as a second training job or a test run would). ``--n-envs`` and ``--n-steps`` (default:
 the recipe's) measure the same recipe with another rollout shape (8 x 1024 and 32 x 256 keep the 8192
-steps per rollout, so the batch and the updates per env step stay the same). Wall-clock figures depend
+steps per rollout, so the batch and the updates per env step stay the same); ``--env-threads 2`` steps
+the envs' physics on two numba threads (train.py's option of that name). Wall-clock figures depend
 on the machine and on whatever else runs on it: the json records the CPU count with the figures.
 """
 
@@ -37,14 +39,15 @@ def recipe_shape() -> tuple[int, int]:
     return int(hp["n_envs"]), int(hp["n_steps"])
 
 
-def measure(rollouts: int, torch_threads: int, tmp: Path, tag: str, n_envs: int, n_steps: int) -> dict:
+def measure(rollouts: int, torch_threads: int, tmp: Path, tag: str, n_envs: int, n_steps: int,
+            env_threads: int = 1) -> dict:
     from agents import training
 
     rollout = n_steps * n_envs
     args = training.build_parser().parse_args([
         "--run-dir", str(tmp / tag), "--n-timesteps", str(rollout * (rollouts + 1)), "--eval-freq", "0",
         "--save-freq", str(10 * rollout * (rollouts + 1)), "--no-progress", "--torch-threads", str(torch_threads),
-        "--n-envs", str(n_envs), "--hyperparams", f"n_steps:{n_steps}"])
+        "--env-threads", str(env_threads), "--n-envs", str(n_envs), "--hyperparams", f"n_steps:{n_steps}"])
     exp = training.setup(args)
     warm = rollout
     model = exp.model
@@ -63,6 +66,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rollouts", type=int, default=6,
                     help="timed rollouts of n_envs x n_steps env steps (after a warm-up one)")
     ap.add_argument("--torch-threads", type=int, default=1)
+    ap.add_argument("--env-threads", type=int, default=1, help="numba threads of the envs' physics step")
     n_envs, n_steps = recipe_shape()
     ap.add_argument("--n-envs", type=int, default=n_envs, help=f"envs per rollout (the recipe's: {n_envs})")
     ap.add_argument("--n-steps", type=int, default=n_steps, help=f"steps per env per rollout (the recipe's: {n_steps})")
@@ -72,10 +76,12 @@ def main(argv=None) -> int:
         ap.error(f"--rollouts must be >= 1, got {args.rollouts}")
     if args.torch_threads < 1:
         ap.error(f"--torch-threads must be >= 1, got {args.torch_threads}")
+    if args.env_threads < 1:
+        ap.error(f"--env-threads must be >= 1, got {args.env_threads}")
     if args.n_envs < 1 or args.n_steps < 2:
         ap.error(f"--n-envs must be >= 1 and --n-steps >= 2, got {args.n_envs} and {args.n_steps}")
     with tempfile.TemporaryDirectory() as tmp:
-        shape = {"n_envs": args.n_envs, "n_steps": args.n_steps}
+        shape = {"n_envs": args.n_envs, "n_steps": args.n_steps, "env_threads": args.env_threads}
         quiet = measure(args.rollouts, args.torch_threads, Path(tmp), "quiet", **shape)
         print(f"quiet:  {quiet['steps_per_s']:.0f} env steps/s ({quiet['env_steps']} steps in {quiet['wall_s']:.1f} s)",
               flush=True)
@@ -87,9 +93,10 @@ def main(argv=None) -> int:
             busy.wait()
         print(f"loaded: {loaded['steps_per_s']:.0f} env steps/s ({loaded['env_steps']} steps in "
               f"{loaded['wall_s']:.1f} s), quiet / loaded = {quiet['steps_per_s'] / loaded['steps_per_s']:.2f}")
-    result = {"what": f"PPO, shipped residual recipe ({args.n_envs} envs, n_steps {args.n_steps}, 5 epochs, "
+    result = {"what": f"PPO, shipped residual_climb recipe ({args.n_envs} envs, n_steps {args.n_steps}, 5 epochs, "
                       "batch 256), env + learner",
-              "torch_threads": args.torch_threads, "cpus": os.cpu_count(), "quiet": quiet, "loaded": loaded,
+              "torch_threads": args.torch_threads, "env_threads": args.env_threads, "cpus": os.cpu_count(),
+              "quiet": quiet, "loaded": loaded,
               "quiet_over_loaded": round(quiet["steps_per_s"] / loaded["steps_per_s"], 2),
               "command": "python benchmarks/bench_train.py " + " ".join(argv if argv is not None else sys.argv[1:])}
     args.out.parent.mkdir(parents=True, exist_ok=True)

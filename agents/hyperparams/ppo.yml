@@ -1,23 +1,26 @@
 # PPO hyperparameters, keyed by ``<env id>:<recipe>`` (rl-baselines3-zoo style, one entry per recipe;
-# values are YAML, never eval'd). train.py --recipe chooses the entry (default: the first, ``residual``).
+# values are YAML, never eval'd). train.py --recipe chooses the entry (default: the first, ``residual_climb``).
 #
-# residual: the shipped rl_residual policy (agents/policies/rl_residual.*) is this configuration, seed 3 of
-# seeds 0-4, its 401,408-step checkpoint chosen by agents/select_checkpoint.py on validation scenarios
-# (its json has the commands). It is a residual on the sensorless PI (agents/residual.py).
+# residual_climb: the shipped rl_residual policy (agents/policies/rl_residual.*) is this configuration, one
+# of seeds 0-4 with its checkpoint chosen by agents/select_checkpoint.py on validation scenarios (its json
+# has the commands). It is a residual on the sensorless PI (agents/residual.py) with three levers: a +-25 %
+# torque correction, the PI's slope set-point and its integrated torque.
+# residual: the same without the integrator lever, at a heavier past-peak weight (the rl_residual shipped
+# before; it tied the PI on every seed).
 # plain: the same PPO without a base controller (the network's output is the torque command). Over the
 # full +-3.6 kN m action range it explores by slipping the wheel (on very-low rail the usable torque is
 # 4 % of the range): a recipe to start from, not a tuned one.
-railgym/ReAdhesion-v0:residual: &ppo
+railgym/ReAdhesion-v0:residual_climb: &ppo
   env_kwargs:
     preset: traction
     scenario: random
     history: 4
     # Near the peak the traction term is flat: weigh excursions past it, so that utilisation is not bought
-    # with time on the unstable side. Measured on random:100000-100023 (1M steps each): 2 / 2 with the
-    # wider residual below drifted to 2-8 % past the peak; 5 / 3 made the policy conservative (0.6-0.7 %
-    # past the peak, utilisation 0.84-0.87 against the PI's 0.877); 2.5 / 2.0 gave 0.88 at 0.6-1.0 %.
+    # with time on the unstable side. With the integrator lever, 2.5 (the residual recipe's) made the policy
+    # hold back: five seeds x 1M steps tied the PI held out (-0.0002 [-0.0156, +0.0125]); at 1.5 they beat it
+    # on every seed (+0.0138 [+0.0075, +0.0206]), chosen checkpoints late in the runs, hence the 2M budget.
     reward:
-      past_peak: 2.5
+      past_peak: 1.5
       creep: 2.0
   # 16 envs x 512 steps: rollouts of 8,192 steps (the batches and the updates per env step of 8 x 1024),
   # 1.0-1.5x the env steps per second in adjacent runs (the PI base and the policy's forward pass cost per
@@ -25,7 +28,7 @@ railgym/ReAdhesion-v0:residual: &ppo
   # 32 x 256 runs faster still but trained more conservatively (chosen checkpoints 0.862 and 0.854 on
   # validation against 0.875 and 0.876 for seeds 0 and 1).
   n_envs: 16
-  n_timesteps: !!float 1e6
+  n_timesteps: !!float 2e6
   policy: MlpPolicy
   normalize:
     norm_obs: true
@@ -53,10 +56,41 @@ railgym/ReAdhesion-v0:residual: &ppo
     # slope set-point, s* = 0.6 x 2^(0.5 a) in [0.42, 0.85], and the policy sees the PI's slope estimate
     # and mode. A range of 1.0 (s* in [0.3, 1.2]) with scale 0.5 drifted past the peak.
     target_range: 0.5
+    # The PI climbs to a newly higher adhesion peak at 0.1-1.25 /s in the log domain; a third action scales
+    # its integrated torque by exp(10 a dt), up to e^(+-0.1) per 10 ms step (2 and 5 /s: no checkpoint beat
+    # the PI on both utilisation and time past the peak).
+    climb_range: 10.0
+    features: true
+
+railgym/ReAdhesion-v0:residual:
+  <<: *ppo
+  env_kwargs:
+    preset: traction
+    scenario: random
+    history: 4
+    # Measured on random:100000-100023 (1M steps each): 2 / 2 with the wider residual below drifted to 2-8 %
+    # past the peak; 5 / 3 made the policy conservative (0.6-0.7 % past the peak, utilisation 0.84-0.87
+    # against the PI's 0.877); 2.5 / 2.0 gave 0.88 at 0.6-1.0 %.
+    reward:
+      past_peak: 2.5
+      creep: 2.0
+  n_timesteps: !!float 1e6
+  residual:
+    base: sensorless_pi
+    scale: 0.25
+    target_range: 0.5
     features: true
 
 railgym/ReAdhesion-v0:plain:
   <<: *ppo
+  env_kwargs:
+    preset: traction
+    scenario: random
+    history: 4
+    reward:
+      past_peak: 2.5
+      creep: 2.0
+  n_timesteps: !!float 1e6
   residual: null
 
 # scratch: no base controller; the network's output is the change of the log torque per step (the
@@ -87,6 +121,7 @@ railgym/ReAdhesion-v0:scratch:
 # estimate, the slip flag and the slow-runaway signal the sensorless PI would see, and decides everything.
 railgym/ReAdhesion-v0:scratch_probe: &scratch_probe
   <<: *ppo
+  n_timesteps: !!float 1e6
   env_kwargs:
     preset: traction
     scenario: random

@@ -304,6 +304,16 @@ class EnvCore:
             f_n=float(self.f_n_nominal), speed_scale=float(self.w_scale), accel_scale=float(self.a_scale),
             v_scale=V_SCALE, obs_clip=OBS_CLIP, frame_size=int(self.obs_dim_base))
 
+    def set_threads(self, threads: int) -> None:
+        """Step the batch on ``threads`` numba threads (1: on the calling thread). The numbers are the same
+        either way; ``numba.set_num_threads`` sets the count for the whole process."""
+        threads = check_int("ReAdhesion-v0", "threads", threads, 1, numba.config.NUMBA_NUM_THREADS)
+        self.parallel = threads > 1 and self.n >= 2
+        if self.parallel:
+            numba.set_num_threads(threads)
+        self._kernel = tk.env_step_parallel_kernel if self.parallel else tk.env_step_kernel
+        self._entry = None
+
     def __getstate__(self) -> dict:
         # The compiled entry point is bound at the first step of each process (it cannot be pickled).
         state = self.__dict__.copy()

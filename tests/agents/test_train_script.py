@@ -37,7 +37,7 @@ def test_train_and_resume(tmp_path):
               "evaluations.npz", "status.json", "policy.json"):
         assert (run_dir / f).is_file(), f
     cfg = yaml.safe_load((run_dir / "config.yml").read_text())
-    assert cfg["algo"] == "ppo" and cfg["recipe"] == "residual" and cfg["n_timesteps"] == 512
+    assert cfg["algo"] == "ppo" and cfg["recipe"] == "residual_climb" and cfg["n_timesteps"] == 512
     assert cfg["hyperparams"]["env_kwargs"]["scenario"] == "dry" and cfg["n_timesteps_requested"] == 500
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -129,10 +129,12 @@ def test_scratch_recipes_train_on_the_probe_and_the_policy_loads(recipe, base, f
 
 def test_recipes_rounding_and_bad_options():
     r, hp = load_hyperparams("ppo", "railgym/ReAdhesion-v0", None, {})
-    assert r == "residual" and hp["residual"]["base"] == "sensorless_pi"
+    assert r == "residual_climb" and hp["residual"]["base"] == "sensorless_pi" and hp["residual"]["climb_range"] > 0
+    r, hp = load_hyperparams("ppo", "railgym/ReAdhesion-v0", "residual", {})
+    assert r == "residual" and "climb_range" not in hp["residual"] and hp["n_timesteps"] == 1e6
     r, hp = load_hyperparams("ppo", "railgym/ReAdhesion-v0", "plain", {})
     assert r == "plain" and "residual" not in hp and hp["n_steps"] == 512 and hp["n_envs"] == 16
-    with pytest.raises(SystemExit, match="--recipe must be one of residual, plain"):
+    with pytest.raises(SystemExit, match="--recipe must be one of residual_climb, residual, plain"):
         load_hyperparams("ppo", "railgym/ReAdhesion-v0", "fancy", {})
     assert rollout_size("ppo", {"n_steps": 1024}, 8) == 8192
     assert rollout_size("sac", {"train_freq": [4, "step"]}, 2) == 8
@@ -150,3 +152,27 @@ def test_contrib_algorithm_without_the_package_names_it(tmp_path):
         pytest.skip("sb3-contrib is installed")
     p = run(["--algo", "tqc", "--n-timesteps", "64"], tmp_path)
     assert p.returncode == 2 and "sb3-contrib" in p.stderr and "installed: ppo, sac, td3" in p.stderr
+
+
+@pytest.mark.slow
+def test_env_threads_train_the_same_model(tmp_path):
+    """--env-threads 2 steps the envs' physics on two numba threads: the run's model is the same, weight for
+    weight, as on one thread."""
+    import numba
+    from stable_baselines3 import PPO
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has a single thread here")
+    params = []
+    for threads in (1, 2):
+        run_dir = tmp_path / f"t{threads}"
+        p = run(["--n-timesteps", "256", "--n-envs", "2", "--run-dir", str(run_dir), "--no-progress",
+                 "--eval-freq", "0", "--env-threads", str(threads), "--hyperparams", "n_steps:64", "batch_size:64",
+                 "n_epochs:1", "--env-kwargs", "scenario:random"], tmp_path)
+        assert p.returncode == 0, p.stderr[-3000:]
+        params.append(PPO.load(run_dir / "final_model.zip", device="cpu").policy.state_dict())
+    assert params[0].keys() == params[1].keys()
+    for key in params[0]:
+        assert np.array_equal(params[0][key].numpy(), params[1][key].numpy()), key
+    p = run(["--env-threads", "0"], tmp_path)
+    assert p.returncode == 2 and "--env-threads must be >= 1" in p.stderr
