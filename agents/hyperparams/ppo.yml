@@ -19,8 +19,10 @@ railgym/ReAdhesion-v0:residual_climb: &ppo
     # with time on the unstable side. With the integrator lever, 2.5 (the residual recipe's) made the policy
     # hold back: five seeds x 1M steps tied the PI held out (-0.0002 [-0.0156, +0.0125]); at 1.5 they beat it
     # on every seed (+0.0138 [+0.0075, +0.0206]), chosen checkpoints late in the runs, hence the 2M budget.
+    # At 2M steps (five seeds each, held out against the PI): 1.5 gave +0.0305 utilisation at +0.91 points of
+    # time past the peak, 2.0 +0.0306 at +0.59.
     reward:
-      past_peak: 1.5
+      past_peak: 2.0
       creep: 2.0
   # 16 envs x 512 steps: rollouts of 8,192 steps (the batches and the updates per env step of 8 x 1024),
   # 1.0-1.5x the env steps per second in adjacent runs (the PI base and the policy's forward pass cost per
