@@ -342,8 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="torch CPU threads (default 1: the small networks gain nothing from more, and a "
                          "busy second core slows a multi-threaded learner many times)")
     ap.add_argument("--env-threads", type=int, default=1,
-                    help="threads for the envs' compiled physics step (default 1; 2 on a 2-core machine runs a "
-                         "single training job's envs on both cores: identical numbers, not with --jobs 2)")
+                    help="numba threads for the envs' compiled physics step (default 1; the same numbers on any "
+                         "count; on a 2-vCPU VM 2 threads gained no more than the run-to-run spread, and halved "
+                         "the speed when the other core was busy)")
     ap.add_argument("--torch-deterministic", action="store_true",
                     help="torch.use_deterministic_algorithms(True)")
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True,
@@ -362,6 +363,12 @@ def _check(ap, args) -> None:
         v = getattr(args, name)
         if v is not None and v < 1:
             ap.error(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+    if args.env_threads is not None:
+        import numba
+
+        if args.env_threads > numba.config.NUMBA_NUM_THREADS:
+            ap.error(f"--env-threads must be in [1, {numba.config.NUMBA_NUM_THREADS}] (NUMBA_NUM_THREADS), got "
+                     f"{args.env_threads}")
     if args.eval_freq is not None and args.eval_freq < 0:
         ap.error(f"--eval-freq must be >= 0, got {args.eval_freq}")
     if args.save_freq is not None and args.save_freq < 1:

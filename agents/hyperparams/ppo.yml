@@ -26,7 +26,8 @@ railgym/ReAdhesion-v0:residual_climb: &ppo
       creep: 2.0
   # 16 envs x 512 steps: rollouts of 8,192 steps (the batches and the updates per env step of 8 x 1024),
   # 1.0-1.5x the env steps per second in adjacent runs (the PI base and the policy's forward pass cost per
-  # call, shared by twice the envs); five seeds train to the same held-out utilisation as 8 x 1024.
+  # call, shared by twice the envs); five seeds of the residual recipe train to the same held-out utilisation
+  # as 8 x 1024.
   # 32 x 256 runs faster still but trained more conservatively (chosen checkpoints 0.862 and 0.854 on
   # validation against 0.875 and 0.876 for seeds 0 and 1).
   n_envs: 16
@@ -70,8 +71,8 @@ railgym/ReAdhesion-v0:residual:
     preset: traction
     scenario: random
     history: 4
-    # Measured on random:100000-100023 (1M steps each): 2 / 2 with the wider residual below drifted to 2-8 %
-    # past the peak; 5 / 3 made the policy conservative (0.6-0.7 % past the peak, utilisation 0.84-0.87
+    # Measured on random:100000-100023 (1M steps each): 2 / 2 with a wider residual (set-point range 1.0,
+    # scale 0.5) drifted to 2-8 % past the peak; 5 / 3 made the policy conservative (0.6-0.7 % past the peak, utilisation 0.84-0.87
     # against the PI's 0.877); 2.5 / 2.0 gave 0.88 at 0.6-1.0 %.
     reward:
       past_peak: 2.5

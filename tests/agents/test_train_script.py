@@ -176,3 +176,5 @@ def test_env_threads_train_the_same_model(tmp_path):
         assert np.array_equal(params[0][key].numpy(), params[1][key].numpy()), key
     p = run(["--env-threads", "0"], tmp_path)
     assert p.returncode == 2 and "--env-threads must be >= 1" in p.stderr
+    p = run(["--env-threads", str(numba.config.NUMBA_NUM_THREADS + 1)], tmp_path)
+    assert p.returncode == 2 and "--env-threads must be in [1, " in p.stderr
