@@ -47,3 +47,15 @@ def test_the_residual_policy_is_a_residual_on_the_pi_and_scratch_has_no_control_
     assert scr["residual"]["base"] in BASES and spec.module == "agents.dither_probe"
     assert issubclass(getattr(importlib.import_module(spec.module), spec.cls), DitherProbe)
     assert scr["residual"]["climb_range"] > 0 and "action" not in scr["env_kwargs"]
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED_POLICIES))
+def test_shipped_model_names_only_paths_inside_the_project(name):
+    """The model's saved attributes name the run's log folder relative to the project, as its json does."""
+    import zipfile
+
+    model = policy_files(SHIPPED_POLICIES[name])[0]
+    with zipfile.ZipFile(model) as z:
+        tb = json.loads(z.read("data"))["tensorboard_log"]
+    meta = json.loads(policy_files(SHIPPED_POLICIES[name])[2].read_text())
+    assert not tb.startswith("/") and tb.startswith(meta["trained_with"]["run"])
