@@ -292,7 +292,6 @@ class EnvCore:
         dim = self.obs_dim_base * config.history
         self.res = tk.StepOutputs(np.zeros((n, dim), np.float32), np.zeros(n), np.zeros(n, dtype=bool),
                                   np.zeros(n, dtype=bool), np.zeros((n, tk.INFO_SIZE)))
-        self._kernel = tk.env_step_parallel_kernel if self.parallel else tk.env_step_kernel
         self._entry = None
         self._no_ground = np.zeros(n)
         self._segment_names: list[list[str]] = [[""]] * n
@@ -311,8 +310,12 @@ class EnvCore:
         self.parallel = threads > 1 and self.n >= 2
         if self.parallel:
             numba.set_num_threads(threads)
-        self._kernel = tk.env_step_parallel_kernel if self.parallel else tk.env_step_kernel
         self._entry = None
+
+    @property
+    def _kernel(self):
+        """The compiled step for ``parallel`` (the threaded one spreads the axles over numba's threads)."""
+        return tk.env_step_parallel_kernel if self.parallel else tk.env_step_kernel
 
     def __getstate__(self) -> dict:
         # The compiled entry point is bound at the first step of each process (it cannot be pickled).
