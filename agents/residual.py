@@ -24,6 +24,12 @@ integrated torque (in its slope loop only) is multiplied by
 
 so the policy can climb to newly available adhesion faster than the PI's own integral action (0.1-1.25
 /s in the log domain), or back off sooner; unlike the torque residual, the change persists.
+``climb_guard`` > 0 *shields* that climb: a positive ``a_climb`` acts only where the base reports the
+operating point clearly left of the peak (the sensorless PI: in its slope loop with a slope estimate above
+``climb_guard`` x its nominal set-point ``s*_0``, :meth:`~agents.sensorless_pi.SensorlessPI.clear_of_peak`);
+elsewhere it is set to zero (backing off is never blocked). The climb towards newly available adhesion,
+where the slope reads several times ``s*_0``, stays the policy's; pushing the integrator up near the peak,
+where the slope estimate (a 0.5 s window) lags the wheel, does not.
 ``start_spread`` > 0 (training only: ``ResidualVecEnv`` applies it, the evaluation policy and the
 Gymnasium wrappers do not) gives *exploring starts*: at each episode start the base's level is multiplied
 by ``exp(U(0, start_spread))``, drawn from the wrapper's seeded generator, so that a policy that drives
@@ -54,7 +60,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorWrapper
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-RESIDUAL_KEYS = ("base", "scale", "target_range", "features", "climb_range", "start_spread")
+RESIDUAL_KEYS = ("base", "scale", "target_range", "features", "climb_range", "start_spread", "climb_guard")
 
 
 @dataclass(frozen=True)
@@ -68,6 +74,7 @@ class ResidualSpec:
     features: bool = False  # append the base's internal signals to the policy's observation
     climb_range: float = 0.0  # [1/s] largest rate of the integrator action (0: none)
     start_spread: float = 0.0  # training only: exploring starts, the base's level x exp(U(0, start_spread))
+    climb_guard: float = 0.0  # a positive climb only where the slope estimate > climb_guard x s*_0 (0: off)
 
     def __post_init__(self) -> None:
         if not 0.0 < float(self.scale) <= 1.0:
@@ -81,6 +88,11 @@ class ResidualSpec:
         if not 0.0 <= float(self.start_spread) <= 5.0:
             raise ValueError(f"residual start_spread must be in [0, 5] (the log of the largest factor on the base's "
                              f"start level), got {self.start_spread}")
+        if not 0.0 <= float(self.climb_guard) <= 10.0:
+            raise ValueError(f"residual climb_guard must be in [0, 10] (x the base's nominal slope set-point), got "
+                             f"{self.climb_guard}")
+        if self.climb_guard > 0.0 and self.climb_range <= 0.0:
+            raise ValueError("residual climb_guard shields the integrator action: it needs climb_range > 0")
 
     @classmethod
     def from_dict(cls, d: dict) -> ResidualSpec:
@@ -92,7 +104,8 @@ class ResidualSpec:
         return cls(base=str(d["base"]), scale=float(d.get("scale", 0.5)),
                    target_range=float(d.get("target_range", 0.0)), features=bool(d.get("features", False)),
                    climb_range=float(d.get("climb_range", 0.0)),
-                   start_spread=float(d.get("start_spread", 0.0)))
+                   start_spread=float(d.get("start_spread", 0.0)),
+                   climb_guard=float(d.get("climb_guard", 0.0)))
 
     @property
     def action_dim(self) -> int:
@@ -111,6 +124,9 @@ class ResidualSpec:
             if getattr(self, key) > 0.0 and not hasattr(base, "scale_integrator"):
                 raise ValueError(f"residual {key} needs a base with an integrator (scale_integrator); "
                                  f"{self.base!r} has none")
+        if self.climb_guard > 0.0 and not hasattr(base, "clear_of_peak"):
+            raise ValueError(f"residual climb_guard needs a base that reports where it operates (clear_of_peak); "
+                             f"{self.base!r} has none")
         if self.features and not hasattr(base, "features"):
             raise ValueError(f"residual features needs a base with features(state); {self.base!r} has none")
 
@@ -157,6 +173,8 @@ class _Composition:
             state["target"] = self.base.slope_target * np.exp2(self.spec.target_range * a_t)
         if self.spec.climb_range > 0.0:
             a_c = np.clip(res[:, self.spec.climb_index], -1.0, 1.0)
+            if self.spec.climb_guard > 0.0:
+                a_c = np.where(self.base.clear_of_peak(state, self.spec.climb_guard), a_c, np.minimum(a_c, 0.0))
             self.base.scale_integrator(state, np.exp(self.spec.climb_range * self.base.s.dt * a_c))
         return combine(base_action, res[:, :1], self.spec.scale)
 

@@ -269,6 +269,12 @@ class SensorlessPI:
         return np.stack([np.clip(state["slope"] / s0, -5.0, 20.0), state["target"] / s0, mode == NORMAL,
                          mode == RECOVER, mode == RAMP], axis=1).astype(np.float32)
 
+    def clear_of_peak(self, state, guard: float) -> np.ndarray:
+        """Per env: the slope loop runs (mode NORMAL) and the slope estimate exceeds ``guard`` x the nominal
+        set-point ``s*_0``, i.e. the operating point is clearly left of the adhesion peak (a supervising
+        policy's climb is shielded elsewhere, :mod:`agents.residual`'s ``climb_guard``)."""
+        return (state["mode"] == NORMAL) & (state["slope"] > float(guard) * self.slope.target)
+
     def scale_integrator(self, state, factor) -> None:
         """Multiply the integrated torque ``state["u_i"]`` by ``factor`` (per env) where the slope loop runs
         (mode NORMAL), in place: a supervising policy's integrator action (:mod:`agents.residual`). The

@@ -65,6 +65,18 @@ railgym/ReAdhesion-v0:residual_climb: &ppo
     climb_range: 10.0
     features: true
 
+railgym/ReAdhesion-v0:residual_guard:
+  <<: *ppo
+  residual:
+    base: sensorless_pi
+    scale: 0.25
+    target_range: 0.5
+    climb_range: 10.0
+    # The climb shielded: a positive integrator action only where the PI's slope estimate reads above its
+    # nominal set-point (clearly left of the peak); backing off is never blocked.
+    climb_guard: 1.0
+    features: true
+
 railgym/ReAdhesion-v0:residual:
   <<: *ppo
   env_kwargs:

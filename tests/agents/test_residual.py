@@ -148,3 +148,49 @@ def test_integrator_action_scales_the_pi_integrator_in_its_slope_loop_only():
         ResidualSpec(base="sensorless_pi", climb_range=-1.0)
     with pytest.raises(ValueError, match="scale_integrator"):
         ResidualVecEnv(RailVecEnv(1, scenario="dry"), NoControl(), ResidualSpec(base="no_control", climb_range=1.0))
+
+
+def test_climb_guard_blocks_a_positive_climb_unless_the_slope_reads_clear_of_the_peak():
+    """With climb_guard g, a positive integrator action acts only where the PI's slope loop runs with a slope
+    estimate above g x its nominal set-point; a negative one always acts; without the guard both act."""
+    from agents.residual import ResidualSpec, _Composition
+    from agents.sensorless_pi import NORMAL, SensorlessPI
+
+    guard = 2.0
+    spec = ResidualSpec(base="sensorless_pi", scale=0.25, climb_range=5.0, climb_guard=guard)
+    assert ResidualSpec.from_dict({"base": "sensorless_pi", "scale": 0.25, "climb_range": 5.0,
+                                   "climb_guard": guard}) == spec
+    env = ReAdhesionEnv(scenario="dry_to_very_low")
+    base = SensorlessPI.from_env(env)
+    comp = _Composition(base, spec)
+    up, down = np.exp(5.0 * base.s.dt), np.exp(-5.0 * base.s.dt)
+    o, _ = env.reset(seed=1)
+    state, start = None, np.array([True])
+    seen = {"blocked": 0, "climbed": 0}
+    for k in range(1500):
+        base_action, state, _ = comp.observe(o[None], state, start)
+        start = np.array([False])
+        before, normal = state["u_i"].copy(), state["mode"][0] == NORMAL
+        clear = normal and state["slope"][0] > guard * base.slope_target
+        np.testing.assert_array_equal(base.clear_of_peak(state, guard), [clear])
+        a_climb = 1.0 if k % 2 == 0 else -1.0
+        a = comp.act(base_action, np.array([[0.0, a_climb]]), state)
+        if a_climb > 0:
+            expected = up if clear else 1.0
+            seen["climbed" if clear else "blocked"] += normal
+        else:
+            expected = down if normal else 1.0
+        np.testing.assert_allclose(state["u_i"], before * expected, rtol=1e-12)
+        o, *_ = env.step(a[0])
+    assert seen["blocked"] > 0 and seen["climbed"] > 0  # both branches of the guard ran in the slope loop
+    for bad, match in (({"climb_range": 5.0, "climb_guard": -0.5}, r"climb_guard must be in \[0, 10\]"),
+                       ({"climb_range": 5.0, "climb_guard": 11.0}, r"climb_guard must be in \[0, 10\]"),
+                       ({"climb_guard": 1.0}, "needs climb_range > 0")):
+        with pytest.raises(ValueError, match=match):
+            ResidualSpec.from_dict({"base": "sensorless_pi", **bad})
+    from agents.dither_probe import DitherProbe
+
+    probe_env = RailVecEnv(1, scenario="dry")
+    with pytest.raises(ValueError, match="clear_of_peak"):
+        ResidualVecEnv(probe_env, DitherProbe.from_env(probe_env),
+                       ResidualSpec(base="dither_probe", climb_range=5.0, climb_guard=1.0))
