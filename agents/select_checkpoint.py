@@ -7,7 +7,7 @@
 Each complete checkpoint (``checkpoints/step_<steps>/``: the model and its VecNormalize statistics,
 agents/checkpoints.py; ``--steps`` chooses some, default all) is evaluated by
 the benchmark (railgym.experiments.benchmark: traction, EKF, 10 ms, no early termination) on
-``random:100000 .. 100000 + n - 1`` (default n = 24): scenarios of the *training* distribution, never the
+``random:100000 .. 100000 + n - 1`` (default n = 100): scenarios of the *training* distribution, never the
 held-out ``random:N < 100000`` that the benchmark reports. The reference controller (default
 ``sensorless_pi``, the policy's residual base) runs on the same scenarios. The chosen checkpoint is the one
 with the highest mean utilisation among those whose mean time past the peak is at most the reference's
@@ -44,8 +44,10 @@ def _scores(records: list[dict]) -> tuple[float, float]:
             float(np.mean([r["time_past_peak_frac"] for r in records])))
 
 
-def export(run: Path, steps: int, prefix: Path) -> Path:
-    """Copy checkpoint ``steps`` of ``run`` to ``prefix.zip``/``prefix_vecnormalize.pkl`` with its policy.json."""
+def export(run: Path, steps: int, prefix: Path, climb_guard: float | None = None) -> Path:
+    """Copy checkpoint ``steps`` of ``run`` to ``prefix.zip``/``prefix_vecnormalize.pkl`` with its policy.json.
+    ``climb_guard``: deploy the residual policy with that shield on its integrator action (its json's
+    ``residual`` block; the block it trained with is kept as ``trained_with.residual``)."""
     unit = checkpoint_path(run, steps)
     model, vn = unit / "model.zip", unit / "vecnormalize.pkl"
     if steps not in available(run):
@@ -56,10 +58,22 @@ def export(run: Path, steps: int, prefix: Path) -> Path:
         shutil.copyfile(vn, prefix.parent / (prefix.name + "_vecnormalize.pkl"))
     cfg = yaml.safe_load((run / "config.yml").read_text())
     hp = cfg["hyperparams"]
-    meta = {"algo": cfg["algo"], "env_kwargs": hp.get("env_kwargs", {}), "residual": hp.get("residual"),
+    residual = hp.get("residual")
+    meta = {"algo": cfg["algo"], "env_kwargs": hp.get("env_kwargs", {}), "residual": residual,
             "trained_with": {"run": str(run), "command": (run / "command.txt").read_text().strip()
                              if (run / "command.txt").is_file() else None, "seed": cfg.get("seed"),
                              "steps": int(steps)}}
+    if climb_guard is not None:
+        from agents.residual import ResidualSpec
+
+        if not residual:
+            raise SystemExit(f"--climb-guard: {run} is no residual run (its config has no residual block)")
+        try:
+            ResidualSpec.from_dict({**residual, "climb_guard": float(climb_guard)})
+        except ValueError as e:
+            raise SystemExit(f"--climb-guard: {e}") from None
+        meta["residual"] = {**residual, "climb_guard": float(climb_guard)}
+        meta["trained_with"]["residual"] = residual
     prefix.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
     return prefix
 
@@ -71,13 +85,20 @@ def main(argv=None) -> int:
                     help="checkpoint step counts to compare (default: every checkpoint of the run)")
     ap.add_argument("--out", type=Path, default=None, help="export prefix of the chosen checkpoint")
     ap.add_argument("--list", action="store_true", help="list the run's checkpoints and exit")
-    ap.add_argument("--n-scenarios", type=int, default=24, help="validation scenarios random:100000..")
+    ap.add_argument("--n-scenarios", type=int, default=100,
+                    help="validation scenarios random:100000.. (default 100: 24 did not resolve a checkpoint's "
+                         "time past the peak)")
     ap.add_argument("--reference", default="sensorless_pi")
     ap.add_argument("--penalty", type=float, default=2.0)
     ap.add_argument("--past-peak-limit", type=float, default=None, metavar="FRACTION",
                     help="qualify the checkpoints with at most this fraction of the time past the peak "
                          "(default: the reference's)")
+    ap.add_argument("--climb-guard", type=float, default=None, metavar="G",
+                    help="evaluate and export a residual policy with its integrator action shielded at deployment "
+                         "(agents/residual.py's climb_guard, in [0, 10]; 0 switches a trained-in shield off)")
     args = ap.parse_args(argv)
+    if args.climb_guard is not None and not 0.0 <= args.climb_guard <= 10.0:
+        ap.error(f"--climb-guard must be in [0, 10], got {args.climb_guard}")
     if args.past_peak_limit is not None and not 0.0 <= args.past_peak_limit <= 1.0:
         ap.error(f"--past-peak-limit must be in [0, 1], got {args.past_peak_limit}")
     if args.n_scenarios < 1:
@@ -109,7 +130,7 @@ def main(argv=None) -> int:
         print(f"{args.reference}: utilisation {ref_u:.4f}, past the peak {100 * ref_p:.2f} %", flush=True)
         scores = {}
         for steps in chosen:
-            prefix = export(args.run, steps, tmp / f"ck_{steps}")
+            prefix = export(args.run, steps, tmp / f"ck_{steps}", args.climb_guard)
             recs = benchmark.run([registry.policy_factory(prefix, label="rl")], scenarios, [0],
                                  out=tmp / f"val_{steps}", progress=False)["records"]
             scores[steps] = _scores(recs)
@@ -124,7 +145,7 @@ def main(argv=None) -> int:
     else:
         best = max(scores, key=lambda s: scores[s][0] - args.penalty * scores[s][1])
         rule = f"none has {within}: highest utilisation - {args.penalty} x past-peak fraction"
-    export(args.run, best, args.out)
+    export(args.run, best, args.out, args.climb_guard)
     meta = json.loads(args.out.with_suffix(".json").read_text())
     meta["selection"] = {"rule": rule, "scenarios": f"{scenarios[0]} .. {scenarios[-1]}", "seed": 0,
                          "reference": {"controller": args.reference, "utilisation": ref_u,

@@ -78,6 +78,20 @@ def test_train_and_resume(tmp_path):
     assert sel["scenarios"] == "random:100000 .. random:100000"
     assert meta["trained_with"]["steps"] == sel["chosen"] and meta["residual"]["base"] == "sensorless_pi"
     assert out.with_suffix(".zip").is_file() and (out.parent / "policy_vecnormalize.pkl").is_file()
+    # A deployment shield on the integrator action: exported in the json's residual block, the trained one kept.
+    from agents.registry import policy_factory
+    from agents.select_checkpoint import export
+    from railgym.envs.readhesion import ReAdhesionEnv
+
+    guarded = export(run_dir, 512, tmp_path / "guarded" / "policy", climb_guard=1.5)
+    gmeta = json.loads(guarded.with_suffix(".json").read_text())
+    assert gmeta["residual"] == {**meta["residual"], "climb_guard": 1.5}
+    assert gmeta["trained_with"]["residual"] == meta["residual"]
+    pol = policy_factory(guarded, label="g")(ReAdhesionEnv(scenario="dry"))
+    assert pol.comp.spec.climb_guard == 1.5
+    p = subprocess.run([sys.executable, "-m", "agents.select_checkpoint", str(run_dir), "--climb-guard", "11",
+                        "--out", str(tmp_path / "y")], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2 and "--climb-guard must be in [0, 10], got 11.0" in p.stderr
 
 
 def _train_tiny_and_run(recipe, policy_name, tmp_path):
