@@ -61,20 +61,11 @@ railgym/ReAdhesion-v0:residual_climb: &ppo
     target_range: 0.5
     # The PI climbs to a newly higher adhesion peak at 0.1-1.25 /s in the log domain; a third action scales
     # its integrated torque by exp(10 a dt), up to e^(+-0.1) per 10 ms step (2 and 5 /s: no checkpoint beat
-    # the PI on both utilisation and time past the peak).
+    # the PI on both utilisation and time past the peak). Trained with climb_guard: 1.0 (a positive climb
+    # only where the PI's slope estimate reads above its nominal set-point), seeds 0 and 1 ran 0.9-2.2 % of
+    # the validation time past the peak at 0.85-0.89 (the PI 0.855 / 0.96 %): the shield is a deployment
+    # option (select_checkpoint --climb-guard), not part of the recipe.
     climb_range: 10.0
-    features: true
-
-railgym/ReAdhesion-v0:residual_guard:
-  <<: *ppo
-  residual:
-    base: sensorless_pi
-    scale: 0.25
-    target_range: 0.5
-    climb_range: 10.0
-    # The climb shielded: a positive integrator action only where the PI's slope estimate reads above its
-    # nominal set-point (clearly left of the peak); backing off is never blocked.
-    climb_guard: 1.0
     features: true
 
 railgym/ReAdhesion-v0:residual:
