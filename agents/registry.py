@@ -7,6 +7,7 @@
 | sensorless_pi | re-adhesion PI on the estimator's outputs only | - |
 | pattern | torque cut and re-application on slip detection | - |
 | rl_residual | shipped policy: PPO supervising the sensorless PI (agents/policies/rl_residual.*) | its .json |
+| rl_residual_shielded | shipped policy: the same, its climb shielded near the peak (rl_residual_shielded.*) | json |
 | rl_scratch | shipped policy: PPO from scratch on the dither probe's level (agents/policies/rl_scratch.*) | its .json |
 | adaptive_creep | creep PI whose target seeks the adhesion peak (ground-speed sensor) | ``ground_speed_sensor=True`` |
 | oracle_ceiling | privileged: creep PI on the true creepage, target a fraction of the true peak | ``privileged=True`` |
@@ -52,6 +53,9 @@ CONTROLLERS: dict[str, ControllerSpec] = {
                               "torque cut and re-application on slip detection"),
     "rl_residual": ControllerSpec("rl_residual", "agents.rl", "SB3Policy", {},
                                   "the shipped residual RL policy: PPO supervising the sensorless PI"),
+    "rl_residual_shielded": ControllerSpec("rl_residual_shielded", "agents.rl", "SB3Policy", {},
+                                           "the residual RL policy with its integrator climb shielded near the "
+                                           "peak (no more time past the peak than the PI)"),
     "rl_scratch": ControllerSpec("rl_scratch", "agents.rl", "SB3Policy", {},
                                  "the shipped from-scratch RL policy: PPO driving the dither probe's torque level"),
     "adaptive_creep": ControllerSpec("adaptive_creep", "agents.adaptive_creep", "AdaptiveCreep",
@@ -76,7 +80,7 @@ INFORMATION = ("sensorless", "ground_speed", "privileged")
 TRAINING_ONLY = ("scenario", "preset", "max_creepage")
 
 # The shipped policies: <name>.zip, <name>_vecnormalize.pkl, <name>.json in agents/policies/.
-SHIPPED_POLICIES = {name: POLICY_DIR / name for name in ("rl_residual", "rl_scratch")}
+SHIPPED_POLICIES = {name: POLICY_DIR / name for name in ("rl_residual", "rl_residual_shielded", "rl_scratch")}
 SHIPPED_POLICY = SHIPPED_POLICIES["rl_residual"]  # the default policy of make_controller(..., policy=...)
 
 
@@ -129,9 +133,9 @@ def _spec(name: str, bases: bool = False) -> ControllerSpec:
 def make_controller(name: str, env, policy: Path | None = None):
     """Build controller ``name`` for ``env`` (its constants are read at construction).
 
-    ``policy``: for a policy entry (``rl_residual``, ``rl_scratch``), the prefix or run folder of a saved
-    policy to load instead of the shipped one (agents/policies/). ``name`` may also be a residual base
-    (:data:`BASES`), which the benchmark never lists.
+    ``policy``: for a policy entry (``rl_residual``, ``rl_residual_shielded``, ``rl_scratch``), the prefix or
+    run folder of a saved policy to load instead of the shipped one (agents/policies/). ``name`` may also be a
+    residual base (:data:`BASES`), which the benchmark never lists.
     """
     spec = _spec(name, bases=True)
     if is_policy(name):

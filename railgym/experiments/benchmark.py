@@ -50,7 +50,8 @@ INFORMATION_LABEL = {"sensorless": "sensorless (estimator only)", "ground_speed"
 MAX_AUTO_FIGURE_SCENARIOS = 12
 #: Fixed colours, so that a controller looks the same in every figure whatever the run's list.
 COLOURS = {"no_control": "#7f7f7f", "creep_pi": "#1f77b4", "sensorless_pi": "#d62728", "pattern": "#9467bd",
-           "rl_residual": "#2ca02c", "rl_scratch": "#17becf", "adaptive_creep": "#ff7f0e", "oracle_ceiling": "#000000"}
+           "rl_residual": "#2ca02c", "rl_residual_shielded": "#006400", "rl_scratch": "#17becf",
+           "adaptive_creep": "#ff7f0e", "oracle_ceiling": "#000000"}
 _EXTRA_COLOURS = ("#8c564b", "#e377c2", "#bcbd22", "#17becf", "#aec7e8", "#98df8a", "#ffbb78", "#c5b0d5")
 
 LEGEND = """

@@ -37,6 +37,13 @@ def test_the_residual_policy_is_a_residual_on_the_pi_and_scratch_has_no_control_
     res = json.loads(policy_files(SHIPPED_POLICIES["rl_residual"])[2].read_text())
     scr = json.loads(policy_files(SHIPPED_POLICIES["rl_scratch"])[2].read_text())
     assert res["residual"]["base"] == "sensorless_pi" and len(res["trained_with"]["seeds_on_validation"]) == 5
+    # the shielded one: a policy of the same recipe deployed with the climb shield it was not trained with
+    shd = json.loads(policy_files(SHIPPED_POLICIES["rl_residual_shielded"])[2].read_text())
+    assert shd["residual"]["climb_guard"] > 0 and "climb_guard" not in shd["trained_with"]["residual"]
+    assert {k: v for k, v in shd["residual"].items() if k != "climb_guard"} == shd["trained_with"]["residual"]
+    assert shd["env_kwargs"] == res["env_kwargs"] and len(shd["trained_with"]["seeds_on_validation"]) == 5
+    shielded = make_controller("rl_residual_shielded", ReAdhesionEnv())
+    assert shielded.comp.spec.climb_guard == shd["residual"]["climb_guard"]
     # from scratch: the policy drives the dither probe's torque level (no controller inside)
     import importlib
 
