@@ -3,6 +3,8 @@
     python -m agents.select_checkpoint logs/ppo/my_run --out my_policy            # every checkpoint of the run
     python -m agents.select_checkpoint logs/ppo/my_run --steps 300000 700000 --out my_policy
     python -m agents.select_checkpoint logs/ppo/my_run --list                     # the checkpoints it has
+    python -m agents.select_checkpoint logs/ppo/my_run --climb-guard 1.0 --out my_shielded   # a residual run,
+                                                                                  # its climb shielded
 
 Each complete checkpoint (``checkpoints/step_<steps>/``: the model and its VecNormalize statistics,
 agents/checkpoints.py; ``--steps`` chooses some, default all) is evaluated by
@@ -15,6 +17,8 @@ with the highest mean utilisation among those whose mean time past the peak is a
 when none qualifies, the one with the highest ``utilisation - penalty x past-peak fraction``. The choice,
 every score and the reference are written to ``<out>.json`` (``selection``) next to the exported
 ``<out>.zip`` and ``<out>_vecnormalize.pkl``.
+``--climb-guard G`` evaluates (and exports) a residual policy with its integrator action shielded
+(:mod:`agents.residual`'s ``climb_guard``): a deployment option of a policy trained without it.
 """
 
 from __future__ import annotations
