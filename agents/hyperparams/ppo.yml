@@ -63,8 +63,8 @@ railgym/ReAdhesion-v0:residual_climb: &ppo
     # its integrated torque by exp(10 a dt), up to e^(+-0.1) per 10 ms step (2 and 5 /s: no checkpoint beat
     # the PI on both utilisation and time past the peak). Trained with climb_guard: 1.0 (a positive climb
     # only where the PI's slope estimate reads above its nominal set-point), seeds 0 and 1 ran 0.9-2.2 % of
-    # the validation time past the peak at 0.85-0.89 (the PI 0.855 / 0.96 %): the shield is a deployment
-    # option (select_checkpoint --climb-guard), not part of the recipe.
+    # the validation time past the peak at 0.85-0.89 (the PI 0.855 / 0.96 %), more than shielded after
+    # training (0.5-1.2 %): the shield is a deployment option (select_checkpoint --climb-guard).
     climb_range: 10.0
     features: true
 
