@@ -72,12 +72,12 @@ def export(run: Path, steps: int, prefix: Path, climb_guard: float | None = None
 
         if not residual:
             raise SystemExit(f"--climb-guard: {run} is no residual run (its config has no residual block)")
+        guarded = {**residual, "climb_guard": float(climb_guard)}
         try:
-            ResidualSpec.from_dict({**residual, "climb_guard": float(climb_guard)})
+            ResidualSpec.from_dict(guarded)
         except ValueError as e:
             raise SystemExit(f"--climb-guard: {e}") from None
-        meta["residual"] = {**residual, "climb_guard": float(climb_guard)}
-        meta["trained_with"]["residual"] = residual
+        meta["residual"], meta["trained_with"]["residual"] = guarded, residual
     prefix.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
     return prefix
 

@@ -156,7 +156,7 @@ def test_a_controller_that_does_not_say_it_is_batch_invariant_runs_alone(monkeyp
     assert executors._WORKER["vectors"] == {}
 
 
-@pytest.mark.parametrize("name", ["rl_residual", "rl_residual_shielded", "rl_scratch"])
+@pytest.mark.parametrize("name", sorted(registry.SHIPPED_POLICIES))
 def test_sb3_policies_forward_row_by_row_and_agree_with_the_model(name):
     f = registry.factory(name)
     controller = f(ReAdhesionEnv(**{**benchmark.BASE_ENV, **dict(f.env_kwargs)}))
