@@ -13,7 +13,10 @@ the benchmark (railgym.experiments.benchmark: traction, EKF, 10 ms, no early ter
 held-out ``random:N < 100000`` that the benchmark reports. The reference controller (default
 ``sensorless_pi``, the policy's residual base) runs on the same scenarios. The chosen checkpoint is the one
 with the highest mean utilisation among those whose mean time past the peak is at most the reference's
-(or ``--past-peak-limit``);
+(or ``--past-peak-limit``); with ``--rule paired``, among those whose time past the peak is not
+significantly above the reference's: the 95 % bootstrap CI of the paired per-episode difference (checkpoint
+- reference, the benchmark's statistics) does not lie above zero, the benchmark's own test for "no more
+time past the peak" applied to the validation episodes;
 when none qualifies, the one with the highest ``utilisation - penalty x past-peak fraction``. The choice,
 every score and the reference are written to ``<out>.json`` (``selection``) next to the exported
 ``<out>.zip`` and ``<out>_vecnormalize.pkl``.
@@ -46,6 +49,33 @@ def available(run: Path) -> list[int]:
 def _scores(records: list[dict]) -> tuple[float, float]:
     return (float(np.mean([r["utilisation"] for r in records])),
             float(np.mean([r["time_past_peak_frac"] for r in records])))
+
+
+def past_peak_vs(records: list[dict], reference: list[dict]) -> dict:
+    """The paired difference of the time past the peak, ``records`` - ``reference`` over the scenarios both
+    ran: mean and 95 % stratified bootstrap CI (railgym.experiments.statistics, as the benchmark pairs)."""
+    from railgym.experiments import statistics
+    from railgym.experiments.benchmark import family
+
+    ref = {r["scenario"]: r["time_past_peak_frac"] for r in reference}
+    pairs = [(r["time_past_peak_frac"], ref[r["scenario"]]) for r in records if r["scenario"] in ref]
+    if len(pairs) < 2:
+        raise ValueError(f"the paired rule needs at least 2 scenarios both ran, got {len(pairs)}")
+    cmp = statistics.paired_comparison([a for a, _ in pairs], [b for _, b in pairs],
+                                       [family(r["scenario"]) for r in records if r["scenario"] in ref],
+                                       higher_is_better=False)
+    return {k: cmp[k] for k in ("n_episodes", "mean", "ci_low", "ci_high")}
+
+
+def choose(scores: dict, limit: float, penalty: float, paired: dict | None = None) -> tuple[int, bool]:
+    """The chosen step count and whether it qualified: the highest utilisation among the checkpoints with a
+    mean time past the peak at most ``limit`` (``paired`` given: those whose paired difference's CI does not
+    lie above zero, ``ci_low <= 0``); when none does, the highest ``utilisation - penalty x past-peak``.
+    ``scores``: step -> (utilisation, past-peak fraction)."""
+    ok = [s for s, (_, p) in scores.items() if (paired[s]["ci_low"] <= 0.0 if paired is not None else p <= limit)]
+    if ok:
+        return max(ok, key=lambda s: scores[s][0]), True
+    return max(scores, key=lambda s: scores[s][0] - penalty * scores[s][1]), False
 
 
 def export(run: Path, steps: int, prefix: Path, climb_guard: float | None = None) -> Path:
@@ -97,6 +127,9 @@ def main(argv=None) -> int:
     ap.add_argument("--past-peak-limit", type=float, default=None, metavar="FRACTION",
                     help="qualify the checkpoints with at most this fraction of the time past the peak "
                          "(default: the reference's)")
+    ap.add_argument("--rule", choices=("mean", "paired"), default="mean",
+                    help="qualify the checkpoints by their mean time past the peak (mean, default) or by the paired "
+                         "difference's CI against the reference (paired: not significantly above it)")
     ap.add_argument("--climb-guard", type=float, default=None, metavar="G",
                     help="evaluate and export a residual policy with its integrator action shielded at deployment "
                          "(agents/residual.py's climb_guard, in [0, 10]; 0 switches a trained-in shield off)")
@@ -105,6 +138,10 @@ def main(argv=None) -> int:
         ap.error(f"--climb-guard must be in [0, 10], got {args.climb_guard}")
     if args.past_peak_limit is not None and not 0.0 <= args.past_peak_limit <= 1.0:
         ap.error(f"--past-peak-limit must be in [0, 1], got {args.past_peak_limit}")
+    if args.rule == "paired" and args.past_peak_limit is not None:
+        ap.error("--past-peak-limit applies to --rule mean; --rule paired compares with the reference")
+    if args.rule == "paired" and args.n_scenarios < 2:
+        ap.error(f"--rule paired needs --n-scenarios >= 2 (a paired CI), got {args.n_scenarios}")
     if args.n_scenarios < 1:
         ap.error(f"--n-scenarios must be >= 1, got {args.n_scenarios}")
     if not (args.run / "config.yml").is_file():
@@ -132,29 +169,35 @@ def main(argv=None) -> int:
                             progress=False)["records"]
         ref_u, ref_p = _scores(ref)
         print(f"{args.reference}: utilisation {ref_u:.4f}, past the peak {100 * ref_p:.2f} %", flush=True)
-        scores = {}
+        scores, paired = {}, {}
         for steps in chosen:
             prefix = export(args.run, steps, tmp / f"ck_{steps}", args.climb_guard)
             recs = benchmark.run([registry.policy_factory(prefix, label="rl")], scenarios, [0],
                                  out=tmp / f"val_{steps}", progress=False)["records"]
             scores[steps] = _scores(recs)
-            print(f"{steps}: utilisation {scores[steps][0]:.4f}, past the peak {100 * scores[steps][1]:.2f} %",
-                  flush=True)
+            line = f"{steps}: utilisation {scores[steps][0]:.4f}, past the peak {100 * scores[steps][1]:.2f} %"
+            if len(scenarios) >= 2:  # (--rule paired needs it; informative otherwise)
+                paired[steps] = past_peak_vs(recs, ref)
+                d = paired[steps]
+                line += f" ({100 * d['mean']:+.2f} [{100 * d['ci_low']:+.2f}, {100 * d['ci_high']:+.2f}] points)"
+            print(line, flush=True)
     limit = ref_p if args.past_peak_limit is None else args.past_peak_limit
-    within = ("no more time past the peak" if args.past_peak_limit is None else
-              f"at most {100 * limit:g} % of the time past the peak")
-    ok = [s for s, (u, p) in scores.items() if p <= limit]
-    if ok:
-        best, rule = max(ok, key=lambda s: scores[s][0]), f"highest utilisation with {within}"
+    if args.rule == "paired":
+        within = f"a time past the peak not significantly above the {args.reference}'s (paired 95 % CI)"
+    elif args.past_peak_limit is None:
+        within = "no more time past the peak"
     else:
-        best = max(scores, key=lambda s: scores[s][0] - args.penalty * scores[s][1])
-        rule = f"none has {within}: highest utilisation - {args.penalty} x past-peak fraction"
+        within = f"at most {100 * limit:g} % of the time past the peak"
+    best, qualified = choose(scores, limit, args.penalty, paired if args.rule == "paired" else None)
+    rule = (f"highest utilisation with {within}" if qualified else
+            f"none has {within}: highest utilisation - {args.penalty} x past-peak fraction")
     export(args.run, best, args.out, args.climb_guard)
     meta = json.loads(args.out.with_suffix(".json").read_text())
     meta["selection"] = {"rule": rule, "scenarios": f"{scenarios[0]} .. {scenarios[-1]}", "seed": 0,
                          "reference": {"controller": args.reference, "utilisation": ref_u,
                                        "time_past_peak_frac": ref_p},
-                         "checkpoints": {str(s): {"utilisation": u, "time_past_peak_frac": p}
+                         "checkpoints": {str(s): {"utilisation": u, "time_past_peak_frac": p,
+                                                  **({"past_peak_vs_reference": paired[s]} if s in paired else {})}
                                          for s, (u, p) in scores.items()},
                          "chosen": int(best)}
     args.out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")

@@ -12,7 +12,10 @@ including the policy updates: once as it is ("quiet"), and once with another pro
 Python busy loop, as a second training job or a test run would). ``--n-envs`` and ``--n-steps`` (default:
 the recipe's) measure the same recipe with another rollout shape (8 x 1024 and 32 x 256 keep the 8192
 steps per rollout, so the batch and the updates per env step stay the same); ``--env-threads 2`` steps
-the envs' physics on two numba threads (train.py's option of that name). Wall-clock figures depend
+the envs' physics on two numba threads (train.py's option of that name). Each run is split, per rollout,
+into the env stack's steps (the physics, the PI base, the residual composition, VecNormalize), the rest of
+SB3's rollout loop (the policy's forward pass, the rollout buffer) and the PPO update; the learner's two
+parts alone bound what any env could reach ("learner_only_steps_per_s"). Wall-clock figures depend
 on the machine and on whatever else runs on it: the json records the CPU count with the figures.
 """
 
@@ -52,13 +55,36 @@ def measure(rollouts: int, torch_threads: int, tmp: Path, tag: str, n_envs: int,
     warm = rollout
     model = exp.model
     model.learn(total_timesteps=warm, progress_bar=False, reset_num_timesteps=True)  # warm-up rollout + update
+    split = {"env": 0.0, "collect": 0.0, "update": 0.0}
+    timed(model.env, "step", split, "env")  # the env stack, VecNormalize included
+    timed(model, "collect_rollouts", split, "collect")
+    timed(model, "train", split, "update")
     t0 = time.perf_counter()
     c0 = time.process_time()
     model.learn(total_timesteps=rollout * rollouts, progress_bar=False, reset_num_timesteps=False)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     steps = rollout * rollouts
+    per_rollout = {"env": split["env"] / rollouts, "rollout_loop": (split["collect"] - split["env"]) / rollouts,
+                   "update": split["update"] / rollouts}
+    learner = per_rollout["rollout_loop"] + per_rollout["update"]
     return {"env_steps": steps, "wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
-            "steps_per_s": round(steps / wall, 1)}
+            "steps_per_s": round(steps / wall, 1),
+            "s_per_rollout": {k: round(v, 3) for k, v in per_rollout.items()},
+            "learner_only_steps_per_s": round(rollout / learner, 1)}
+
+
+def timed(obj, name: str, acc: dict, key: str) -> None:
+    """Wrap ``obj.name`` (on the instance) to add its wall time to ``acc[key]``."""
+    f = getattr(obj, name)
+
+    def wrapper(*a, **kw):
+        t0 = time.perf_counter()
+        try:
+            return f(*a, **kw)
+        finally:
+            acc[key] += time.perf_counter() - t0
+
+    setattr(obj, name, wrapper)
 
 
 def main(argv=None) -> int:
@@ -83,8 +109,11 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         shape = {"n_envs": args.n_envs, "n_steps": args.n_steps, "env_threads": args.env_threads}
         quiet = measure(args.rollouts, args.torch_threads, Path(tmp), "quiet", **shape)
-        print(f"quiet:  {quiet['steps_per_s']:.0f} env steps/s ({quiet['env_steps']} steps in {quiet['wall_s']:.1f} s)",
-              flush=True)
+        split = quiet["s_per_rollout"]
+        print(f"quiet:  {quiet['steps_per_s']:.0f} env steps/s ({quiet['env_steps']} steps in "
+              f"{quiet['wall_s']:.1f} s); per rollout of {args.n_envs * args.n_steps} steps: env {split['env']:.2f} s, "
+              f"SB3's rollout loop {split['rollout_loop']:.2f} s, update {split['update']:.2f} s (the learner alone: "
+              f"{quiet['learner_only_steps_per_s']:.0f} env steps/s)", flush=True)
         busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
         try:
             loaded = measure(args.rollouts, args.torch_threads, Path(tmp), "loaded", **shape)
