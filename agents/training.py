@@ -343,8 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "busy second core slows a multi-threaded learner many times)")
     ap.add_argument("--env-threads", type=int, default=1,
                     help="numba threads for the envs' compiled physics step (default 1; the same numbers on any "
-                         "count; on a 2-vCPU VM 2 threads gained no more than the run-to-run spread, and halved "
-                         "the speed when the other core was busy)")
+                         "count; on a 2-vCPU VM 2 threads gained 10-20 %% when the other core was idle and lost a "
+                         "third or more when it was busy, unless OMP_WAIT_POLICY=PASSIVE)")
     ap.add_argument("--torch-deterministic", action="store_true",
                     help="torch.use_deterministic_algorithms(True)")
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True,

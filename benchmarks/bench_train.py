@@ -4,6 +4,7 @@
     python benchmarks/bench_train.py --rollouts 4 --torch-threads 2
     python benchmarks/bench_train.py --n-envs 8 --n-steps 1024 --out benchmarks/results/train_8x1024.json
     python benchmarks/bench_train.py --env-threads 2 --out benchmarks/results/train_env2.json
+    OMP_WAIT_POLICY=PASSIVE python benchmarks/bench_train.py --env-threads 2 --out OUT   # threads that sleep
 
 Trains the shipped recipe (agents/hyperparams/ppo.yml, its first entry ``residual_climb``: 16 envs,
 rollouts of 512 x 16 steps, 5 epochs of minibatches of 256, the sensorless PI as base) for ``--rollouts``
@@ -12,7 +13,8 @@ including the policy updates: once as it is ("quiet"), and once with another pro
 Python busy loop, as a second training job or a test run would). ``--n-envs`` and ``--n-steps`` (default:
 the recipe's) measure the same recipe with another rollout shape (8 x 1024 and 32 x 256 keep the 8192
 steps per rollout, so the batch and the updates per env step stay the same); ``--env-threads 2`` steps
-the envs' physics on two numba threads (train.py's option of that name). Each run is split, per rollout,
+the envs' physics on two numba threads (train.py's option of that name; with ``OMP_WAIT_POLICY=PASSIVE``
+numba's OpenMP threads sleep between steps instead of spinning, which the json records). Each run is split, per rollout,
 into the env stack's steps (the physics, the PI base, the residual composition, VecNormalize), the rest of
 SB3's rollout loop (the policy's forward pass, the rollout buffer) and the PPO update; the learner's two
 parts alone bound what any env could reach ("learner_only_steps_per_s"). Wall-clock figures depend
@@ -122,12 +124,16 @@ def main(argv=None) -> int:
             busy.wait()
         print(f"loaded: {loaded['steps_per_s']:.0f} env steps/s ({loaded['env_steps']} steps in "
               f"{loaded['wall_s']:.1f} s), quiet / loaded = {quiet['steps_per_s'] / loaded['steps_per_s']:.2f}")
+    wait = os.environ.get("OMP_WAIT_POLICY")
+    prefix = f"OMP_WAIT_POLICY={wait} " if wait else ""
     result = {"what": f"PPO, shipped residual_climb recipe ({args.n_envs} envs, n_steps {args.n_steps}, 5 epochs, "
                       "batch 256), env + learner",
               "torch_threads": args.torch_threads, "env_threads": args.env_threads, "cpus": os.cpu_count(),
+              "omp_wait_policy": wait,
               "quiet": quiet, "loaded": loaded,
               "quiet_over_loaded": round(quiet["steps_per_s"] / loaded["steps_per_s"], 2),
-              "command": "python benchmarks/bench_train.py " + " ".join(argv if argv is not None else sys.argv[1:])}
+              "command": prefix + "python benchmarks/bench_train.py "
+              + " ".join(argv if argv is not None else sys.argv[1:])}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")
