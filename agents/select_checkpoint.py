@@ -58,12 +58,11 @@ def past_peak_vs(records: list[dict], reference: list[dict]) -> dict:
     from railgym.experiments.benchmark import family
 
     ref = {r["scenario"]: r["time_past_peak_frac"] for r in reference}
-    pairs = [(r["time_past_peak_frac"], ref[r["scenario"]]) for r in records if r["scenario"] in ref]
+    pairs = [(r, ref[r["scenario"]]) for r in records if r["scenario"] in ref]
     if len(pairs) < 2:
         raise ValueError(f"the paired rule needs at least 2 scenarios both ran, got {len(pairs)}")
-    cmp = statistics.paired_comparison([a for a, _ in pairs], [b for _, b in pairs],
-                                       [family(r["scenario"]) for r in records if r["scenario"] in ref],
-                                       higher_is_better=False)
+    cmp = statistics.paired_comparison([r["time_past_peak_frac"] for r, _ in pairs], [b for _, b in pairs],
+                                       [family(r["scenario"]) for r, _ in pairs], higher_is_better=False)
     return {k: cmp[k] for k in ("n_episodes", "mean", "ci_low", "ci_high")}
 
 
