@@ -78,6 +78,17 @@ def test_train_and_resume(tmp_path):
     assert sel["scenarios"] == "random:100000 .. random:100000"
     assert meta["trained_with"]["steps"] == sel["chosen"] and meta["residual"]["base"] == "sensorless_pi"
     assert out.with_suffix(".zip").is_file() and (out.parent / "policy_vecnormalize.pkl").is_file()
+    # the paired rule: each checkpoint's paired past-peak difference to the reference in the json
+    paired_out = tmp_path / "paired" / "policy"
+    p = subprocess.run([sys.executable, "-m", "agents.select_checkpoint", str(run_dir), "--n-scenarios", "2",
+                        "--steps", "512", "1024", "--rule", "paired", "--out", str(paired_out)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    psel = json.loads(paired_out.with_suffix(".json").read_text())["selection"]
+    assert "not significantly above the sensorless_pi's" in psel["rule"] and psel["chosen"] in (512, 1024)
+    for ck in psel["checkpoints"].values():
+        d = ck["past_peak_vs_reference"]
+        assert d["n_episodes"] == 2 and d["ci_low"] <= d["mean"] <= d["ci_high"]
     # A deployment shield on the integrator action: exported in the json's residual block, the trained one kept.
     from agents.registry import policy_factory
     from agents.select_checkpoint import export
