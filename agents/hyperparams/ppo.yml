@@ -20,7 +20,8 @@ railgym/ReAdhesion-v0:residual_climb: &ppo
     # hold back: five seeds x 1M steps tied the PI held out (-0.0002 [-0.0156, +0.0125]); at 1.5 they beat it
     # on every seed (+0.0138 [+0.0075, +0.0206]), chosen checkpoints late in the runs, hence the 2M budget.
     # At 2M steps (five seeds each, held out against the PI): 1.5 gave +0.0305 utilisation at +0.91 points of
-    # time past the peak, 2.0 +0.0306 at +0.59.
+    # time past the peak, 2.0 +0.0306 at +0.59. At 3.0 (five seeds, 2M) seed 0's checkpoints after 1.2M ran
+    # 1.9-6.6 % of the validation time past the peak (the PI 0.96 %): not pursued.
     reward:
       past_peak: 2.0
       creep: 2.0
