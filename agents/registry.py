@@ -54,8 +54,8 @@ CONTROLLERS: dict[str, ControllerSpec] = {
     "rl_residual": ControllerSpec("rl_residual", "agents.rl", "SB3Policy", {},
                                   "the shipped residual RL policy: PPO supervising the sensorless PI"),
     "rl_residual_shielded": ControllerSpec("rl_residual_shielded", "agents.rl", "SB3Policy", {},
-                                           "the residual RL policy with its integrator climb shielded near the "
-                                           "peak (most of its gain over the PI at less time past the peak)"),
+                                           "the residual RL policy (3M steps) with its integrator climb shielded "
+                                           "near the peak: its gain over the PI at the PI's time past the peak"),
     "rl_scratch": ControllerSpec("rl_scratch", "agents.rl", "SB3Policy", {},
                                  "the shipped from-scratch RL policy: PPO driving the dither probe's torque level"),
     "adaptive_creep": ControllerSpec("adaptive_creep", "agents.adaptive_creep", "AdaptiveCreep",

@@ -22,6 +22,10 @@ railgym/ReAdhesion-v0:residual_climb: &ppo
     # At 2M steps (five seeds each, held out against the PI): 1.5 gave +0.0305 utilisation at +0.91 points of
     # time past the peak, 2.0 +0.0306 at +0.59. At 3.0 (five seeds, 2M) seed 0's checkpoints after 1.2M ran
     # 1.9-6.6 % of the validation time past the peak (the PI 0.96 %): not pursued.
+    # At 3M steps (--n-timesteps 3e6, the learning rate decaying over the 3M) and deployed with climb_guard
+    # 0.5, five seeds gained +0.0321 held out at +0.10 points of time past the peak (2M: +0.0278 at +0.06):
+    # the recipe of the shipped rl_residual_shielded. Seed 0 ran more time past the peak at 3M (no checkpoint
+    # of 1.4-3.0M within the PI's on validation, at climb_guard 0.5 or 0.75).
     reward:
       past_peak: 2.0
       creep: 2.0
