@@ -151,6 +151,8 @@ railgym/ReAdhesion-v0:scratch_probe: &scratch_probe
   # seeds never left the start torque; at a climb range of 5 /s instead of 20 neither of two did. Exploring
   # starts (residual start_spread: 3.0, each training episode starting at 0.025 x exp(U(0, 3))) did not
   # help: two of five seeds held the start torque, one ran 20-63 % of the time past the peak.
+  # At log_std_init -0.5 (std 0.61, five seeds, 1M) four of five left the start torque: held out 0.479 across
+  # the seeds against 0.399 at -1.0 (inside both intervals; the PI 0.855).
   policy_kwargs:
     net_arch: [64, 64]
     log_std_init: -1.0
