@@ -23,6 +23,11 @@ DEMAND = BASE_OBS.index("demand")
 PREV_ACTION = BASE_OBS.index("prev_action")
 GROUND_SPEED = len(BASE_OBS)  # only with ground_speed_sensor=True
 
+try:  # the ufunc behind np.clip, without its Python dispatch (the same numbers, a few us less per call)
+    from numpy._core.umath import clip
+except ImportError:  # pragma: no cover - another numpy layout
+    clip = np.clip
+
 
 @dataclass(frozen=True)
 class Scales:
@@ -105,21 +110,33 @@ def start_mask(episode_start, n: int) -> np.ndarray:
     return m
 
 
-def batch_state(state, n: int, episode_start, init) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def batch_state(state, n: int, episode_start, init, keys: tuple[str, ...] | None = None
+                ) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Controller memory for ``n`` envs: a copy of ``state`` (a dict of arrays with first axis ``n``), or a
-    fresh one from ``init(n)`` when ``state`` is None or sized for another batch. Envs flagged in
-    ``episode_start`` (and all envs of a fresh state) are reset to ``init``'s values. Returns the state and
-    the mask of the envs reset in this call."""
-    fresh = init(n)
+    fresh one from ``init(n)`` when ``state`` is None, lacks one of ``init``'s names or is sized for another
+    batch (the first axis of its first array; a controller's state arrays share it). Envs flagged in
+    ``episode_start`` (and all envs of a fresh state) are reset to ``init``'s values. ``keys`` (the names
+    ``init`` returns, if the caller knows them) spares building a fresh state on steps that reset no env.
+    Returns the state and the mask of the envs reset in this call."""
     reset = start_mask(episode_start, n)
-    if state is None or not isinstance(state, dict) or any(
-            k not in state or np.shape(state[k])[:1] != (n,) for k in fresh):
-        return fresh, np.ones(n, dtype=bool)
-    st = {k: np.array(state[k], copy=True) for k in fresh}
+    fresh = None
+    if keys is None:
+        fresh = init(n)
+        keys = tuple(fresh)
+    if not isinstance(state, dict) or not state.keys() >= set(keys) or _rows(state[keys[0]]) != n:
+        return (init(n) if fresh is None else fresh), np.ones(n, dtype=bool)
+    st = {k: np.array(state[k], copy=True) for k in keys}
     if reset.any():
+        fresh = init(n) if fresh is None else fresh
         for k, v in fresh.items():
             st[k][reset] = v[reset]
     return st, reset
+
+
+def _rows(value) -> int | None:
+    """The length of the first axis of ``value`` (None for a scalar)."""
+    shape = value.shape if isinstance(value, np.ndarray) else np.shape(value)
+    return shape[0] if shape else None
 
 
 class SlipDetector:

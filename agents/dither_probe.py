@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents._common import PREV_ACTION, Scales, as_batch, batch_state
+from agents._common import PREV_ACTION, Scales, as_batch, batch_state, clip
 from agents.sensorless_pi import NORMAL, DitherParams, SensorlessPI, _check
 
 FEATURES = ("slope_over_target", "window_clean", "level_change", "slipping", "drift_rel", "log_level_over_cap",
@@ -75,6 +75,7 @@ class DitherProbe:
                                ramp={"u_start": float(u_start)})
         self.u_start, self.u_min = float(u_start), float(u_min)
         self.drift_floor_nm = self._m.recovery.drift_nm
+        self._keys = tuple(self._init(1))  # the state's names (batch_state: no fresh state on most steps)
 
     @classmethod
     def from_env(cls, env, **kw) -> DitherProbe:
@@ -100,13 +101,13 @@ class DitherProbe:
         s0 = self._m.slope.target
         u = np.maximum(state["u_i"], 1e-9)
         level = np.log(u / np.maximum(state["cap"], 1e-9))
-        cols = [np.clip(state["slope"] / s0, -5.0, 20.0), state["clean"] >= self._m.n_win,
-                np.clip(state["level_change"], -3.0, 3.0), state["slipping"], np.clip(state["drift"], -2.0, 2.0),
-                np.clip(level, -8.0, 0.0), state["d"] / u]
+        cols = [clip(state["slope"] / s0, -5.0, 20.0), state["clean"] >= self._m.n_win,
+                clip(state["level_change"], -3.0, 3.0), state["slipping"], clip(state["drift"], -2.0, 2.0),
+                clip(level, -8.0, 0.0), state["d"] / u]
         if self.memory_s > 0.0:
             seen = state["u_slip"] > 0.0
             cols += [np.exp(-state["since_slip"] / self.memory_s),
-                     np.where(seen, np.clip(np.log(u / np.where(seen, state["u_slip"], 1.0)), -5.0, 2.0), 0.0)]
+                     np.where(seen, clip(np.log(u / np.where(seen, state["u_slip"], 1.0)), -5.0, 2.0), 0.0)]
         return np.stack(cols, axis=1).astype(np.float32)
 
     def scale_integrator(self, state, factor) -> None:
@@ -118,7 +119,7 @@ class DitherProbe:
         """Actions ``(n, 1)`` (float32): the level plus the dither, below the demand; and the new state."""
         m, s = self._m, self.s
         o = as_batch(obs, s.obs_dim)
-        st, reset = batch_state(state, o.shape[0], episode_start, self._init)
+        st, reset = batch_state(state, o.shape[0], episode_start, self._init, self._keys)
         k, mode = st["k"], st["mode"]
         # The allowance for the torque step the env applied over the last step (whoever made it), as the
         # PI's for its own output steps; the dither's allowance from the last step's amplitude.
@@ -127,7 +128,7 @@ class DitherProbe:
         st["allow"] = m.detector.next_allow(st["allow"], applied, applied_prev,
                                             m.recovery.allow_dither * st["d"] * s.t_max)
         x, clean = m._measure(o, st, reset, mode)
-        level = np.clip(st["u_i"], self.u_min, np.maximum(x.cap, self.u_min))  # the dither follows the level
+        level = clip(st["u_i"], self.u_min, np.maximum(x.cap, self.u_min))  # the dither follows the level
         u, u_i, clean, d = m._output(x, st, level, mode, clean, k)
         drift = np.where(x.full, m._drift_nm(st) / np.maximum(np.abs(x.applied), self.drift_floor_nm), 0.0)
         slot = k % m.n_win

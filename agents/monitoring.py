@@ -26,6 +26,10 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from agents import checkpoints as ck
+from railgym.envs.task import INFO_FIELDS
+
+_METRIC_COLS = tuple(INFO_FIELDS.index(n) for n in ("adhesion_force_mean_n", "demand_force_n", "peak_force_mean_n",
+                                                     "time_past_peak_s"))
 
 EPISODE_METRICS = ("utilisation", "time_past_peak_frac")
 EVAL_KEYS = ("timesteps", "results", "ep_lengths", "utilisation", "time_past_peak_frac")
@@ -54,11 +58,13 @@ class EpisodeMetrics(VecEnvWrapper):
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
-        info = self.venv.core.info_batch()  # the step's info (an autoreset axle keeps its final step's)
-        achievable = np.maximum(np.minimum(info["demand_force_n"], info["peak_force_mean_n"]), 0.0)
-        step = np.stack([info["adhesion_force_mean_n"], achievable, info["time_past_peak_s"],
-                         np.ones(self.num_envs)], axis=1)
-        self._acc += step
+        rows = self.venv.core.info_rows()  # the step's info (an autoreset axle keeps its final step's)
+        f_mean, demand, peak, past_s = (rows[:, j] for j in _METRIC_COLS)
+        acc = self._acc
+        acc[:, 0] += f_mean
+        acc[:, 1] += np.maximum(np.minimum(demand, peak), 0.0)  # the achievable force
+        acc[:, 2] += past_s
+        acc[:, 3] += 1.0
         for i in np.flatnonzero(dones):
             f, a, past, n = self._acc[i]
             infos[i]["utilisation"] = float(f / a) if a > 0 else float("nan")

@@ -60,6 +60,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorWrapper
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from agents._common import clip
+
 RESIDUAL_KEYS = ("base", "scale", "target_range", "features", "climb_range", "start_spread", "climb_guard")
 
 
@@ -133,8 +135,8 @@ class ResidualSpec:
 
 def combine(base_action: np.ndarray, residual: np.ndarray, scale: float) -> np.ndarray:
     """The applied action ``clip(a_base (1 + scale a_res), -1, 1)`` (arrays of shape (n, 1))."""
-    res = np.clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
-    return np.clip(np.asarray(base_action, dtype=np.float64) * (1.0 + scale * res), -1.0, 1.0).astype(np.float32)
+    res = clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
+    return clip(np.asarray(base_action, dtype=np.float64) * (1.0 + scale * res), -1.0, 1.0).astype(np.float32)
 
 
 def augment(obs: np.ndarray, base_action: np.ndarray, features: np.ndarray | None = None) -> np.ndarray:
@@ -169,10 +171,10 @@ class _Composition:
         """The applied action; sets the base's next set-point when the policy supervises it."""
         res = np.asarray(res, dtype=np.float64).reshape(len(base_action), -1)
         if self.spec.target_range > 0.0:
-            a_t = np.clip(res[:, 1], -1.0, 1.0)
+            a_t = clip(res[:, 1], -1.0, 1.0)
             state["target"] = self.base.slope_target * np.exp2(self.spec.target_range * a_t)
         if self.spec.climb_range > 0.0:
-            a_c = np.clip(res[:, self.spec.climb_index], -1.0, 1.0)
+            a_c = clip(res[:, self.spec.climb_index], -1.0, 1.0)
             if self.spec.climb_guard > 0.0:
                 a_c = np.where(self.base.clear_of_peak(state, self.spec.climb_guard), a_c, np.minimum(a_c, 0.0))
             self.base.scale_integrator(state, np.exp(self.spec.climb_range * self.base.s.dt * a_c))

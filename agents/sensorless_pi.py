@@ -52,6 +52,7 @@ from agents._common import (
     SlipDetector,
     as_batch,
     batch_state,
+    clip,
     phasor,
 )
 
@@ -238,6 +239,7 @@ class SensorlessPI:
         rc = self.recovery
         self.detector = SlipDetector(scales, rc.slip_rel, rc.slip_abs1_nm, rc.slip_abs2_nm, rc.allow_tau_s)
         self.rec_max = max(3, int(round(rc.max_s / dt)))
+        self._keys = tuple(self._init(1))  # the state's names (batch_state: no fresh state on most steps)
 
     @classmethod
     def from_env(cls, env, **kw) -> SensorlessPI:
@@ -266,7 +268,7 @@ class SensorlessPI:
         nominal target (slope clipped to [-5, 20]), and the mode (normal, recovering, ramping) one-hot."""
         s0 = self.slope.target
         mode = state["mode"]
-        return np.stack([np.clip(state["slope"] / s0, -5.0, 20.0), state["target"] / s0, mode == NORMAL,
+        return np.stack([clip(state["slope"] / s0, -5.0, 20.0), state["target"] / s0, mode == NORMAL,
                          mode == RECOVER, mode == RAMP], axis=1).astype(np.float32)
 
     def clear_of_peak(self, state, guard: float) -> np.ndarray:
@@ -314,15 +316,16 @@ class SensorlessPI:
         a = o[:, ACCEL] * s.a_scale
         f = o[:, ADHESION] * s.f_n
         t_l = o[:, LOAD_TORQUE] * s.t_max
-        cap = np.clip(o[:, DEMAND], 0.0, 1.0) * s.available_fraction(w)
-        for key, val in (("w_prev", w), ("f_prev", f), ("a_prev", a)):
-            st[key][reset] = val[reset]
+        cap = clip(o[:, DEMAND], 0.0, 1.0) * s.available_fraction(w)
+        if reset.any():
+            for key, val in (("w_prev", w), ("f_prev", f), ("a_prev", a)):
+                st[key][reset] = val[reset]
         slope, w_amp = self._slope(st, w, f, st["k"])
         clean = np.minimum(st["clean"] + 1, self.n_win)
         full = clean >= self.n_win
-        ratio = np.clip(self.dither.w_target / np.maximum(w_amp, 1e-6), 0.5, 2.0)
+        ratio = clip(self.dither.w_target / np.maximum(w_amp, 1e-6), 0.5, 2.0)
         dither = np.where(full & (mode == NORMAL), st["dither"] * ratio**self.d_adapt, st["dither"])
-        dither = np.clip(dither, self.dither.d_min_nm, self.dither.d_max_nm)
+        dither = clip(dither, self.dither.d_min_nm, self.dither.d_max_nm)
         applied = o[:, PREV_ACTION] * s.t_max  # what the env applied (a residual policy may scale our output)
         t_load = applied - s.j_eqv * a  # load torque from the shaft balance over the last step [N m]
         t_avg = 0.5 * (t_load + st["t_load_prev"])
@@ -334,6 +337,10 @@ class SensorlessPI:
         off below the load torque and hand over to the slope loop. Returns (u_i, mode, clean, stop)."""
         p, s = self.ramp, self.s
         ramping = mode == RAMP
+        if not ramping.any():  # no env ramps: the counters restart, nothing else moves
+            zero = np.zeros(mode.shape, dtype=np.int64)
+            new.update(ramp_k=zero, n_soft=zero.copy())
+            return u_i, mode, clean, ramping
         ramp_k = np.where(ramping, st["ramp_k"] + 1, 0)
         _, ex2 = self.detector.excess(x.a, st["a_prev"], st["allow"])
         softening = ramping & (ex2 > np.maximum(p.stop * np.abs(x.applied), p.stop_nm))
@@ -341,7 +348,7 @@ class SensorlessPI:
         soft = n_soft >= 2
         stop = ramping & (soft | (u_i >= x.cap))
         u_i = np.where(ramping & ~stop, u_i * np.exp(p.rate * s.dt), u_i)
-        back = np.clip(p.back * x.t_avg / s.t_max, p.back_min * u_i, u_i)
+        back = clip(p.back * x.t_avg / s.t_max, p.back_min * u_i, u_i)
         u_i = np.where(stop & soft, back, u_i)
         mode = np.where(stop, NORMAL, mode)
         clean = np.where(ramping, 0, clean)
@@ -355,7 +362,7 @@ class SensorlessPI:
         p, s, rc = self.slope, self.s, self.recovery
         normal = (mode == NORMAL) & ~stop
         target = st["target"]  # the set-point s* (a supervisor may set it per env; agents/residual.py)
-        err = np.clip((x.slope - target) / target, p.err_lo, p.err_hi)
+        err = clip((x.slope - target) / target, p.err_lo, p.err_hi)
         left = p.ki * np.minimum(err, p.e_knee) + p.ki_far * np.maximum(err - p.e_knee, 0.0)
         rate = np.where(err >= -1.0, left, -p.ki + p.k_neg * (err + 1.0))
         u_i = np.where(normal, u_i * np.exp(np.where(x.full, rate, p.blind_rate) * s.dt), u_i)
@@ -370,6 +377,11 @@ class SensorlessPI:
         on a timeout). Returns (u_i, mode, clean)."""
         p, s = self.recovery, self.s
         f, a, t_avg = x.f, x.a, x.t_avg
+        if not (enter.any() or (mode == RECOVER).any()):  # no env recovers: only the counters move
+            zero = np.zeros(mode.shape, dtype=np.int64)
+            new.update(rec=st["rec"] + 1, t_slip=st["t_slip"], t_best=st["t_best"], n_below=zero,
+                       nf_below=zero.copy(), f_min=st["f_min"], f_best=st["f_best"])
+            return u_i, mode, clean
         rec = np.where(enter, 0, st["rec"] + 1)
         t_slip = np.where(enter, np.maximum(x.t_load, 0.0), st["t_slip"])
         t_best = np.where(enter, 0.0, st["t_best"])
@@ -418,9 +430,9 @@ class SensorlessPI:
         normal = mode == NORMAL
         d = np.minimum(x.dither / s.t_max, self.dither.rel_max * u_i + self.dither.d_min_nm / s.t_max)
         u_min = self.windup.u_min
-        u_i = np.where(normal, np.clip(u_i, u_min, np.maximum(x.cap - d, u_min)), u_i)
+        u_i = np.where(normal, clip(u_i, u_min, np.maximum(x.cap - d, u_min)), u_i)
         u_raw = u_i + np.where(normal, d * self.sine[k % self.n_win], 0.0)
-        u = np.clip(np.minimum(x.cap, u_raw), -1.0, 1.0)
+        u = clip(np.minimum(x.cap, u_raw), -1.0, 1.0)
         clean = np.where(u_raw > x.cap, 0, clean)
         return u, u_i, clean, np.where(normal, d, 0.0)
 
@@ -428,7 +440,7 @@ class SensorlessPI:
         """Actions ``(n, 1)`` (float32) for a batch of observations, and the new state."""
         s = self.s
         o = as_batch(obs, s.obs_dim)
-        st, reset = batch_state(state, o.shape[0], episode_start, self._init)
+        st, reset = batch_state(state, o.shape[0], episode_start, self._init, self._keys)
         k = st["k"]
         mode, u_i = st["mode"].copy(), st["u_i"].copy()
         new: dict[str, np.ndarray] = {}

@@ -294,6 +294,7 @@ class EnvCore:
                                   np.zeros(n, dtype=bool), np.zeros((n, tk.INFO_SIZE)))
         self._entry = None
         self._no_ground = np.zeros(n)
+        self._noise = np.empty((n, self.n_samples, 2))  # the step's sensor noise, drawn in place
         self._segment_names: list[list[str]] = [[""]] * n
         # The segment names of the episodes the info rows belong to (an autoreset after the step keeps them).
         self._row_names = self._segment_names
@@ -440,7 +441,9 @@ class EnvCore:
             noise = rngs[0].standard_normal((1, self.n_samples, 2))
             ground = (np.array([rngs[0].standard_normal()]) if self.cfg.ground_speed_sensor else self._no_ground)
         else:
-            noise = np.stack([rng.standard_normal((self.n_samples, 2)) for rng in rngs])
+            noise = self._noise
+            for i, rng in enumerate(rngs):
+                rng.standard_normal(out=noise[i])
             ground = (np.array([rng.standard_normal() for rng in rngs]) if self.cfg.ground_speed_sensor
                       else self._no_ground)
         args = (a, noise, ground, self.pipeline, self.task, self.tstate, self.res)
@@ -460,6 +463,11 @@ class EnvCore:
         info["action_clip_count"] = int(self.clip_count[i])
         info["reward_terms"] = dict(zip(TERM_NAMES, row[tk.I_TERMS:tk.I_CLIPPED], strict=True))
         return info
+
+    def info_rows(self) -> np.ndarray:
+        """The last step's numeric info, one row per axle, columns ``INFO_FIELDS`` (a view, overwritten by the
+        next step; an axle reset since the step keeps its episode's final step's row)."""
+        return self.res.info
 
     def info_batch(self) -> dict:
         """The last step's info for all axles as arrays (views of one copy of the info rows). An axle reset
