@@ -13,7 +13,8 @@ set-point and integrated torque it supervises: agents/residual.py), ``residual``
 ``plain`` (the network's output is the torque command over
 the whole range), ``scratch`` (no base controller, the ``log_rate`` action design), ``scratch_probe``
 (no control law: the policy drives the log torque around the drive's dither and slope measurement,
-agents/dither_probe.py) and ``scratch_memory`` (the same on the probe with memory features).
+agents/dither_probe.py), ``scratch_memory`` (the same on the probe with memory features) and
+``scratch_anneal`` (``scratch_probe`` with its exploration std annealed: agents/exploration.py).
 
 ``--n-timesteps`` is rounded *up* to whole rollouts (PPO: ``n_steps x n_envs``; SAC/TD3: ``train_freq x
 n_envs``), because SB3 only stops between rollouts: the run says so when it starts, stops at exactly the
@@ -288,6 +289,7 @@ class Experiment:
     progress: bool = False
     resumed_from: int | None = None
     config: dict = field(default_factory=dict)
+    exploration: object | None = None  # agents.exploration.ExplorationSchedule (a recipe's exploration_std)
 
 
 def next_run_dir(log_folder: Path, algo: str, env_id: str) -> Path:
@@ -306,7 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
                     f"{', '.join(a for a in CONTRIB_ALGOS if a not in avail) or 'none'} need sb3-contrib); "
                     "default ppo")
     ap.add_argument("--recipe", default=None, help="hyperparameter entry <env>:<recipe> (ppo: residual_climb, "
-                    "residual, plain, scratch, scratch_probe, scratch_memory; default: the file's first)")
+                    "residual, plain, scratch, scratch_probe, scratch_memory, scratch_anneal; default: the file's "
+                    "first)")
     ap.add_argument("--env", default=ENV_ID)
     ap.add_argument("--env-kwargs", nargs="*", help="env options as key:value (YAML values)")
     ap.add_argument("--hyperparams", nargs="*", help="hyperparameter overrides as key:value (YAML values)")
@@ -516,6 +519,14 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
     policy_kwargs = build_policy_kwargs(hp.pop("policy_kwargs", None))
     noise_spec = hp.pop("action_noise", None)
     residual = hp.pop("residual", None)
+    exploration_std = hp.pop("exploration_std", None)
+    if exploration_std is not None:
+        from agents.exploration import check_spec
+
+        exploration_std = check_spec(exploration_std)
+        if algo != "ppo":
+            raise SystemExit(f"exploration_std schedules PPO's Gaussian policy; --algo {algo} has its own noise "
+                             f"(action_noise)")
     cls = algo_class(algo)
     n_total = int(cfg["n_timesteps"])
     if not args.resume:
@@ -551,8 +562,14 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
     if ckpt:
         callback.set_state(state["callback"], since=ckpt[0])
         ck.set_rng_state(state["rng"])
+    exploration = None
+    if exploration_std is not None:
+        from agents.exploration import ExplorationSchedule
+
+        exploration = ExplorationSchedule(*exploration_std, n_total)
     return Experiment(run_dir, algo, seed, env_kwargs, residual, n_total, model, env, callback, bool(normalize),
-                      progress=args.progress, resumed_from=ckpt[0] if ckpt else None, config=cfg)
+                      progress=args.progress, resumed_from=ckpt[0] if ckpt else None, config=cfg,
+                      exploration=exploration)
 
 
 def learn(exp: Experiment) -> None:
@@ -562,7 +579,10 @@ def learn(exp: Experiment) -> None:
         from railgym.envs.readhesion import compile_kernels
 
         compile_kernels()  # before the progress bar starts: its rate and ETA then count training, not compiling
-        exp.model.learn(total_timesteps=remaining, callback=exp.callback, progress_bar=exp.progress,
+        from stable_baselines3.common.callbacks import CallbackList
+
+        callback = exp.callback if exp.exploration is None else CallbackList([exp.exploration, exp.callback])
+        exp.model.learn(total_timesteps=remaining, callback=callback, progress_bar=exp.progress,
                         reset_num_timesteps=exp.resumed_from is None, tb_log_name="run")
 
 

@@ -174,3 +174,14 @@ railgym/ReAdhesion-v0:scratch_memory:
     scale: 0.25
     climb_range: 20.0
     features: true
+
+# scratch_anneal: scratch_probe exploring at std 0.61 at first (log_std_init -0.5: four of five seeds leave the
+# start torque) and annealed to the residual's 0.135 by the run's end (agents/exploration.py), so that the
+# mean action the benchmark evaluates was learnt for the closed loop it runs in. At a learnt std of 0.61
+# (five seeds, 2M steps: it stayed at 0.53-0.61) seed 0's checkpoints after 0.4M ran 18-37 % of the
+# validation time past the peak at utilisation 0.79-0.93.
+railgym/ReAdhesion-v0:scratch_anneal:
+  <<: *scratch_probe
+  exploration_std:
+    start: 0.61
+    end: 0.135
