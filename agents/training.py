@@ -289,7 +289,9 @@ class Experiment:
     progress: bool = False
     resumed_from: int | None = None
     config: dict = field(default_factory=dict)
-    exploration: object | None = None  # agents.exploration.ExplorationSchedule (a recipe's exploration_std)
+    # Callbacks a recipe asks for before RunCallback: agents.exploration.ExplorationSchedule (exploration_std),
+    # agents.lagrangian.PastPeakLagrangian (past_peak_budget).
+    extra_callbacks: list = field(default_factory=list)
 
 
 def next_run_dir(log_folder: Path, algo: str, env_id: str) -> Path:
@@ -527,6 +529,11 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
         if algo != "ppo":
             raise SystemExit(f"exploration_std schedules PPO's Gaussian policy; --algo {algo} has its own noise "
                              f"(action_noise)")
+    past_peak_budget = hp.pop("past_peak_budget", None)
+    if past_peak_budget is not None:
+        from agents.lagrangian import check_spec as check_budget
+
+        past_peak_budget = check_budget(past_peak_budget)
     cls = algo_class(algo)
     n_total = int(cfg["n_timesteps"])
     if not args.resume:
@@ -562,14 +569,18 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
     if ckpt:
         callback.set_state(state["callback"], since=ckpt[0])
         ck.set_rng_state(state["rng"])
-    exploration = None
+    recipe_callbacks = []
     if exploration_std is not None:
         from agents.exploration import ExplorationSchedule
 
-        exploration = ExplorationSchedule(*exploration_std, n_total)
+        recipe_callbacks.append(ExplorationSchedule(*exploration_std, n_total))
+    if past_peak_budget is not None:
+        from agents.lagrangian import PastPeakLagrangian
+
+        recipe_callbacks.append(PastPeakLagrangian(*past_peak_budget))
     return Experiment(run_dir, algo, seed, env_kwargs, residual, n_total, model, env, callback, bool(normalize),
                       progress=args.progress, resumed_from=ckpt[0] if ckpt else None, config=cfg,
-                      exploration=exploration)
+                      extra_callbacks=recipe_callbacks)
 
 
 def learn(exp: Experiment) -> None:
@@ -581,7 +592,7 @@ def learn(exp: Experiment) -> None:
         compile_kernels()  # before the progress bar starts: its rate and ETA then count training, not compiling
         from stable_baselines3.common.callbacks import CallbackList
 
-        callback = exp.callback if exp.exploration is None else CallbackList([exp.exploration, exp.callback])
+        callback = CallbackList([*exp.extra_callbacks, exp.callback]) if exp.extra_callbacks else exp.callback
         exp.model.learn(total_timesteps=remaining, callback=callback, progress_bar=exp.progress,
                         reset_num_timesteps=exp.resumed_from is None, tb_log_name="run")
 

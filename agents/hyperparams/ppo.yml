@@ -185,3 +185,27 @@ railgym/ReAdhesion-v0:scratch_anneal:
   exploration_std:
     start: 0.61
     end: 0.135
+
+# scratch_budget: scratch_probe at exploration std 0.61 with the past-peak weight as a Lagrange multiplier
+# (agents/lagrangian.py) on a budget of 1 % of the time past the peak: it starts at 2.5 (the first
+# scratch recipe's, light enough for the policy to leave the start torque), rises while a rollout runs past
+# the peak more than the budget allows and falls back while it keeps inside (by up to e^0.1 per rollout).
+railgym/ReAdhesion-v0:scratch_budget:
+  <<: *scratch_probe
+  env_kwargs:
+    preset: traction
+    scenario: random
+    history: 4
+    reward:
+      past_peak: 2.5
+      creep: 3.0
+    max_creepage: null
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -0.5
+    activation_fn: tanh
+  past_peak_budget:
+    budget: 0.01
+    lr: 0.1
+    min: 0.5
+    max: 20.0

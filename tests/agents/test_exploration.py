@@ -37,13 +37,14 @@ def test_each_rollout_samples_with_the_scheduled_std_and_the_update_leaves_it(tm
     exp = training.setup(args)
     model = exp.model
     seen = []
-    start = exp.exploration.on_rollout_start
+    (schedule,) = exp.extra_callbacks
+    start = schedule.on_rollout_start
 
     def spy():  # records the std each rollout samples with (set at its start, before its first step)
         start()
         seen.append((model.num_timesteps, np.exp(model.policy.log_std.detach().numpy()).copy()))
 
-    exp.exploration.on_rollout_start = spy
+    schedule.on_rollout_start = spy
     w0 = model.policy.action_net.weight.detach().clone()
     training.learn(exp)
     assert [s for s, _ in seen] == [0, 128, 256]
