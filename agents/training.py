@@ -13,8 +13,9 @@ set-point and integrated torque it supervises: agents/residual.py), ``residual``
 ``plain`` (the network's output is the torque command over
 the whole range), ``scratch`` (no base controller, the ``log_rate`` action design), ``scratch_probe``
 (no control law: the policy drives the log torque around the drive's dither and slope measurement,
-agents/dither_probe.py), ``scratch_memory`` (the same on the probe with memory features) and
-``scratch_anneal`` (``scratch_probe`` with its exploration std annealed: agents/exploration.py).
+agents/dither_probe.py), ``scratch_memory`` (the same on the probe with memory features),
+``scratch_anneal`` (``scratch_probe`` with its exploration std annealed: agents/exploration.py) and
+``scratch_budget`` (its past-peak weight a Lagrange multiplier on a time budget: agents/lagrangian.py).
 
 ``--n-timesteps`` is rounded *up* to whole rollouts (PPO: ``n_steps x n_envs``; SAC/TD3: ``train_freq x
 n_envs``), because SB3 only stops between rollouts: the run says so when it starts, stops at exactly the
@@ -310,8 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
                     f"{', '.join(a for a in CONTRIB_ALGOS if a not in avail) or 'none'} need sb3-contrib); "
                     "default ppo")
     ap.add_argument("--recipe", default=None, help="hyperparameter entry <env>:<recipe> (ppo: residual_climb, "
-                    "residual, plain, scratch, scratch_probe, scratch_memory, scratch_anneal; default: the file's "
-                    "first)")
+                    "residual, plain, scratch, scratch_probe, scratch_memory, scratch_anneal, scratch_budget; "
+                    "default: the file's first)")
     ap.add_argument("--env", default=ENV_ID)
     ap.add_argument("--env-kwargs", nargs="*", help="env options as key:value (YAML values)")
     ap.add_argument("--hyperparams", nargs="*", help="hyperparameter overrides as key:value (YAML values)")
