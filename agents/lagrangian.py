@@ -61,16 +61,6 @@ def next_weight(weight: float, frac: float, budget: float, lr: float, lo: float,
     return float(min(max(weight * math.exp(lr * (frac - budget) / (frac + budget)), lo), hi))
 
 
-def _rail_core(venv):
-    """The railgym core under SB3 wrappers (VecNormalize, the residual wrapper, VecMonitor, EpisodeMetrics)."""
-    v = venv
-    while not hasattr(v, "core"):
-        if not hasattr(v, "venv"):
-            raise SystemExit("past_peak_budget needs the railgym VecEnv (railgym.envs.sb3_vec.RailVecEnv)")
-        v = v.venv
-    return v.core
-
-
 class PastPeakLagrangian(BaseCallback):
     """Adapts the env's past-peak reward weight after each rollout (see the module doc)."""
 
@@ -82,7 +72,10 @@ class PastPeakLagrangian(BaseCallback):
         self._core = None
 
     def _on_training_start(self) -> None:
-        self._core = _rail_core(self.training_env)
+        raw = self.training_env.unwrapped  # the VecEnv under VecNormalize, the residual wrapper, the monitors
+        if not hasattr(raw, "core"):
+            raise SystemExit("past_peak_budget needs the railgym VecEnv (railgym.envs.sb3_vec.RailVecEnv)")
+        self._core = raw.core
         w = self._core.task.weights
         w[R_PAST] = min(max(float(w[R_PAST]), self.lo), self.hi)
 

@@ -41,7 +41,8 @@ def test_the_weight_follows_each_rollout_and_the_reward_uses_it(tmp_path):
         "n_epochs:1", "past_peak_budget:{budget: 0.01, lr: 0.5, min: 0.5, max: 20.0}"])
     exp = training.setup(args)
     (cb,) = [c for c in exp.extra_callbacks if isinstance(c, PastPeakLagrangian)]
-    core = exp.model.env.venv.venv.venv.venv.core  # VecNormalize > residual > VecMonitor > EpisodeMetrics > raw
+    raw = exp.model.env.unwrapped  # under VecNormalize, the residual wrapper, VecMonitor, EpisodeMetrics
+    core = raw.core
     assert core.task.weights[R_PAST] == 2.5  # the recipe's reward.past_peak
     past_col = INFO_FIELDS.index("time_past_peak_s")
     seen, mine = [], {"past": 0.0, "n": 0}
@@ -73,6 +74,6 @@ def test_the_weight_follows_each_rollout_and_the_reward_uses_it(tmp_path):
     # The env's reward is the weighted sum of its terms with the current weight.
     w = core.task.weights.copy()
     assert w[R_PAST] == seen[-1][2]
-    _, reward, _, _ = step(np.full(core.n, 0.3), exp.model.env.venv.venv.venv.venv._sensor_rngs)
+    _, reward, _, _ = step(np.full(core.n, 0.3), raw._sensor_rngs)
     terms = core.info_rows()[:, I_TERMS:I_TERMS + len(TERM_NAMES)]
     np.testing.assert_allclose(reward, terms @ w, rtol=1e-12, atol=1e-12)
