@@ -35,7 +35,14 @@ Gymnasium wrappers do not) gives *exploring starts*: at each episode start the b
 by ``exp(U(0, start_spread))``, drawn from the wrapper's seeded generator, so that a policy that drives
 the level sees, from its first rollouts on, operating points up to the adhesion peak and past it, not only
 the start torque (meant for the dither probe; the sensorless PI starts each episode on its ramp, where its
-integrator takes no factor). ``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its
+integrator takes no factor). ``decision_period`` K > 1 makes the policy decide every K env steps: its
+action is held (the climb applied, the correction multiplied) for K steps and the K rewards are summed,
+so that a decision's effect on the return is K times a step's and the horizon in decisions K times
+shorter (discount per decision: the step's to the power K). ``ResidualVecEnv`` reports an episode that
+ends inside the period at the next decision (its terminal observation, its info, the rewards of its own
+steps; the new episode's first steps run on the base alone); ``ResidualPolicy`` holds each env's decision
+for K steps from its episode's first step on, as in training; ``ResidualWrapper`` holds it for K steps or
+until the episode ends (the vector wrapper steps every env step and refuses K > 1). ``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its
 slope estimate and mode) to the policy's observation. ``ResidualVecEnv`` wraps an SB3 ``VecEnv`` for training
 (train.py's ``residual`` hyperparameter); ``ResidualPolicy`` is the same composition behind the predictor
 protocol for evaluation. ``ResidualWrapper`` (a ``gymnasium.Wrapper``) and ``ResidualVectorWrapper`` (a
@@ -62,7 +69,8 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from agents._common import clip
 
-RESIDUAL_KEYS = ("base", "scale", "target_range", "features", "climb_range", "start_spread", "climb_guard")
+RESIDUAL_KEYS = ("base", "scale", "target_range", "features", "climb_range", "start_spread", "climb_guard",
+                 "decision_period")
 
 
 @dataclass(frozen=True)
@@ -77,6 +85,7 @@ class ResidualSpec:
     climb_range: float = 0.0  # [1/s] largest rate of the integrator action (0: none)
     start_spread: float = 0.0  # training only: exploring starts, the base's level x exp(U(0, start_spread))
     climb_guard: float = 0.0  # a positive climb only where the slope estimate > climb_guard x s*_0 (0: off)
+    decision_period: int = 1  # env steps per policy decision: the policy's action is held that many steps
 
     def __post_init__(self) -> None:
         if not 0.0 < float(self.scale) <= 1.0:
@@ -93,6 +102,12 @@ class ResidualSpec:
         if not 0.0 <= float(self.climb_guard) <= 10.0:
             raise ValueError(f"residual climb_guard must be in [0, 10] (x the base's nominal slope set-point), got "
                              f"{self.climb_guard}")
+        dp = self.decision_period
+        whole = isinstance(dp, (int, np.integer)) or (isinstance(dp, float) and dp.is_integer())
+        if isinstance(dp, bool) or not whole or not 1 <= dp <= 100:
+            raise ValueError(f"residual decision_period must be an integer in [1, 100] (env steps per policy "
+                             f"decision), got {dp!r}")
+        object.__setattr__(self, "decision_period", int(dp))
         if self.climb_guard > 0.0 and self.climb_range <= 0.0:
             raise ValueError("residual climb_guard shields the integrator action: it needs climb_range > 0")
 
@@ -107,7 +122,8 @@ class ResidualSpec:
                    target_range=float(d.get("target_range", 0.0)), features=bool(d.get("features", False)),
                    climb_range=float(d.get("climb_range", 0.0)),
                    start_spread=float(d.get("start_spread", 0.0)),
-                   climb_guard=float(d.get("climb_guard", 0.0)))
+                   climb_guard=float(d.get("climb_guard", 0.0)),
+                   decision_period=d.get("decision_period", 1))
 
     @property
     def action_dim(self) -> int:
@@ -231,12 +247,20 @@ class ResidualWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return aug[0], info
 
     def step(self, action):
-        applied = self.comp.act(self._base_action, np.asarray(action, dtype=np.float64)[None], self._state)
-        obs, reward, terminated, truncated, info = self.env.step(applied[0])
-        info = dict(info)
-        info["base_action"], info["applied_action"] = self._base_action[0].copy(), applied[0].copy()
-        self._base_action, self._state, aug = self.comp.observe(np.asarray(obs)[None], self._state,
-                                                                np.array([False]))
+        """One decision: ``decision_period`` env steps with ``action`` held, their rewards summed (fewer when
+        the episode ends inside the period); the info is the last env step's."""
+        action, total = np.asarray(action, dtype=np.float64)[None], np.float32(0.0)
+        for _ in range(self.residual_spec.decision_period):
+            applied = self.comp.act(self._base_action, action, self._state)
+            obs, reward, terminated, truncated, info = self.env.step(applied[0])
+            info = dict(info)
+            info["base_action"], info["applied_action"] = self._base_action[0].copy(), applied[0].copy()
+            self._base_action, self._state, aug = self.comp.observe(np.asarray(obs)[None], self._state,
+                                                                    np.array([False]))
+            total += np.float32(reward)  # summed in float32, as the SB3 wrapper sums its envs' rewards
+            if terminated or truncated:
+                break
+        reward = reward if self.residual_spec.decision_period == 1 else float(total)
         return aug[0], reward, terminated, truncated, info
 
 
@@ -250,6 +274,10 @@ class ResidualVectorWrapper(VectorWrapper):
         if mode != AutoresetMode.NEXT_STEP:
             raise ValueError(f"ResidualVectorWrapper needs autoreset_mode NEXT_STEP, got {mode}")
         spec, base = _spec_and_base(env, spec, base)
+        if spec.decision_period != 1:
+            raise ValueError(f"ResidualVectorWrapper steps every env step: residual decision_period must be 1, got "
+                             f"{spec.decision_period} (ResidualWrapper per env, or the SB3 ResidualVecEnv, hold "
+                             f"the action)")
         self.comp = _Composition(base, spec)
         self.base, self.residual_spec = base, spec
         extra = self.comp.extra_dims(self.num_envs)
@@ -289,6 +317,7 @@ class ResidualVecEnv(VecEnvWrapper):
                          action_space=spaces.Box(-1.0, 1.0, (spec.action_dim,), np.float32))
         self._state = None
         self._base_action = np.zeros((venv.num_envs, 1), dtype=np.float32)
+        self._actions = np.zeros((venv.num_envs, spec.action_dim), dtype=np.float32)
         # The exploring starts' draws (start_spread): a stream of their own, apart from the envs' (seed + i).
         self._rng = np.random.default_rng(None if seed is None else [int(seed), 0x5EED])
 
@@ -320,9 +349,35 @@ class ResidualVecEnv(VecEnvWrapper):
         return aug
 
     def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
         self.venv.step_async(self.comp.act(self._base_action, actions, self._state))
 
     def step_wait(self):
+        period = self.comp.spec.decision_period
+        if period == 1:
+            return self._step_wait()
+        # The policy's action held for ``period`` env steps: the rewards summed, an env's episode end (its
+        # terminal observation, its info) reported at the decision; an env whose episode ended inside the
+        # period runs its new episode's first steps on the base alone (a zero action), not counted.
+        held = np.array(self._actions, dtype=np.float64, copy=True)
+        total = np.zeros(self.num_envs, dtype=np.float32)
+        ended = np.zeros(self.num_envs, dtype=bool)
+        out_infos: list = [None] * self.num_envs
+        for k in range(period):
+            if k:
+                self.venv.step_async(self.comp.act(self._base_action, held, self._state))
+            aug, rewards, dones, infos = self._step_wait()
+            total += np.where(ended, np.float32(0.0), rewards).astype(np.float32)
+            for i in range(self.num_envs):
+                if not ended[i]:
+                    out_infos[i] = infos[i]
+            new = np.asarray(dones, dtype=bool) & ~ended
+            if new.any():
+                held[new] = 0.0
+                ended |= new
+        return aug, total, ended, out_infos
+
+    def _step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
         ended = [i for i in np.flatnonzero(dones) if "terminal_observation" in infos[i]]
         if ended:
@@ -357,8 +412,22 @@ class ResidualPolicy:
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float32))
-        base_state, pol_state = (None, None) if state is None else state
+        base_state, pol_state, hold = (None, None, None) if state is None else (tuple(state) + (None,))[:3]
         base_action, base_state, aug = self.comp.observe(obs, base_state, episode_start)
         res, pol_state = self.policy.predict(aug, state=pol_state, episode_start=episode_start,
                                              deterministic=deterministic)
-        return self.comp.act(base_action, res, base_state), (base_state, pol_state)
+        period = self.comp.spec.decision_period
+        if period == 1:
+            return self.comp.act(base_action, res, base_state), (base_state, pol_state)
+        if pol_state is not None:
+            raise ValueError("residual decision_period > 1 needs a policy without a recurrent state")
+        # The decision of each env held for ``period`` steps from its episode's first step on, as in training.
+        res = np.asarray(res, dtype=np.float64).reshape(len(obs), -1)
+        if hold is None:
+            hold = {"res": res, "age": np.ones(len(obs), dtype=np.int64)}
+        else:
+            start = np.zeros(len(obs), bool) if episode_start is None else np.asarray(episode_start, bool)
+            decide = start | (hold["age"] >= period)
+            res = np.where(decide[:, None], res, hold["res"])
+            hold = {"res": res, "age": np.where(decide, 1, hold["age"] + 1)}
+        return self.comp.act(base_action, res, base_state), (base_state, pol_state, hold)
