@@ -42,10 +42,11 @@ shorter (discount per decision: the step's to the power K). ``ResidualVecEnv`` r
 ends inside the period at the next decision (its terminal observation, its info, the rewards of its own
 steps; the new episode's first steps run on the base alone); ``ResidualPolicy`` holds each env's decision
 for K steps from its episode's first step on, as in training; ``ResidualWrapper`` holds it for K steps or
-until the episode ends (the vector wrapper steps every env step and refuses K > 1). ``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its
-slope estimate and mode) to the policy's observation. ``ResidualVecEnv`` wraps an SB3 ``VecEnv`` for training
-(train.py's ``residual`` hyperparameter); ``ResidualPolicy`` is the same composition behind the predictor
-protocol for evaluation. ``ResidualWrapper`` (a ``gymnasium.Wrapper``) and ``ResidualVectorWrapper`` (a
+until the episode ends (the vector wrapper steps every env step and refuses K > 1).
+``features=True`` appends the base's internal signals (:meth:`base_features`, e.g. its slope estimate and
+mode) to the policy's observation. ``ResidualVecEnv`` wraps an SB3 ``VecEnv`` for training (train.py's
+``residual`` hyperparameter); ``ResidualPolicy`` is the same composition behind the predictor protocol for
+evaluation. ``ResidualWrapper`` (a ``gymnasium.Wrapper``) and ``ResidualVectorWrapper`` (a
 ``gymnasium.vector.VectorWrapper``, next-step autoreset) give the same task to any Gymnasium learner
 (CleanRL, TorchRL, RLlib):
 

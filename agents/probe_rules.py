@@ -1,0 +1,113 @@
+"""Scripted rules in a from-scratch policy's action space: what the dither probe's signals allow, and what
+the training reward makes of it.
+
+A from-scratch policy on the dither probe (:mod:`agents.dither_probe`, recipe ``scratch_probe``) acts on the
+probe's level through the residual composition's climb action and sees the probe's features. ``ProbeRule``
+is a hand-written policy of the same shape: it climbs by ``climb`` (a fraction of ``climb_range``) where
+the slope estimate reads above ``threshold`` x the PI's nominal set-point and backs off by as much below
+it; with ``slip_cut`` it also cuts the torque (the correction at -1 and the climb at -1) while the
+probe's slip flag is up. ``climb=0`` holds the start torque, the first basin of the from-scratch seeds.
+The rules are not controllers to ship: they locate the intermediate behaviours between holding the start
+torque and the sensorless PI on the training reward, which a policy-gradient learner passes through.
+
+    python -m agents.probe_rules                       # random:100000 .. 100007, the scratch_probe reward
+    python -m agents.probe_rules --n-scenarios 24 --decision-period 1 --climb-range 20
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from agents.dither_probe import FEATURES
+
+#: the training env of the from-scratch recipes (agents/hyperparams/ppo.yml, scratch_probe)
+SCRATCH_ENV = {"preset": "traction", "scenario": "random", "history": 4,
+               "reward": {"past_peak": 5.0, "creep": 3.0}, "max_creepage": None}
+#: (climb, threshold, slip_cut) of the rules the table compares
+RULES = ((0.0, 2.0, False), (0.02, 2.0, False), (0.05, 2.0, False), (0.05, 1.0, False),
+         (0.02, 2.0, True), (0.05, 2.0, True), (0.05, 1.0, True))
+
+
+class ProbeRule:
+    """The residual action ``[correction, climb]`` of a scripted rule on the probe's features (the last
+    ``len(FEATURES)`` columns of the residual policy's observation). Stateless and row-wise."""
+
+    batch_invariant = True
+
+    def __init__(self, climb: float, threshold: float = 2.0, slip_cut: bool = False):
+        if not 0.0 <= climb <= 1.0:
+            raise ValueError(f"ProbeRule climb must be in [0, 1] (a fraction of climb_range), got {climb}")
+        if not -5.0 <= threshold <= 20.0:
+            raise ValueError(f"ProbeRule threshold must be in [-5, 20] (x the PI's set-point), got {threshold}")
+        self.climb, self.threshold, self.slip_cut = float(climb), float(threshold), bool(slip_cut)
+
+    @property
+    def label(self) -> str:
+        if self.climb == 0.0:
+            return "hold the start torque"
+        cut = ", cut on the slip flag" if self.slip_cut else ""
+        return f"climb {self.climb:g} where the slope > {self.threshold:g} s*{cut}"
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+        feats = obs[:, -len(FEATURES):]
+        slope, slip = feats[:, FEATURES.index("slope_over_target")], feats[:, FEATURES.index("slipping")] > 0.5
+        climb = np.where(slope > self.threshold, self.climb, -self.climb)
+        correction = np.zeros(len(obs))
+        if self.slip_cut:
+            climb = np.where(slip, -1.0, climb)
+            correction = np.where(slip, -1.0, correction)
+        return np.stack([correction, climb], axis=1).astype(np.float32), state
+
+
+def score(controller, env, scenarios) -> dict:
+    """Mean episode return (the env's reward), utilisation and fraction of time past the peak."""
+    from railgym.evaluation import run_episode
+
+    eps = [run_episode(controller, env, seed=0, scenario=sc) for sc in scenarios]
+    return {"return": float(np.mean([e.episode_return for e in eps])),
+            "utilisation": float(np.mean([e.record["utilisation"] for e in eps])),
+            "time_past_peak_frac": float(np.mean([e.record["time_past_peak_frac"] for e in eps]))}
+
+
+def table(n_scenarios: int = 8, decision_period: int = 10, climb_range: float = 10.0, rules=RULES) -> list:
+    """[(label, score)] for each rule on the probe and for the sensorless PI, on ``random:100000 ..``."""
+    from agents.registry import make_controller
+    from agents.residual import ResidualPolicy, ResidualSpec
+    from railgym.envs.readhesion import ReAdhesionEnv
+
+    env = ReAdhesionEnv(**SCRATCH_ENV)
+    scenarios = [f"random:{100000 + i}" for i in range(n_scenarios)]
+    spec = ResidualSpec(base="dither_probe", scale=0.25, climb_range=climb_range, features=True,
+                        decision_period=decision_period)
+    rows = []
+    for climb, threshold, cut in rules:
+        rule = ProbeRule(climb, threshold, cut)
+        rows.append((rule.label, score(ResidualPolicy(make_controller("dither_probe", env), rule, spec), env,
+                                       scenarios)))
+    rows.append(("sensorless PI", score(make_controller("sensorless_pi", env), env, scenarios)))
+    return rows
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(prog="python -m agents.probe_rules", description=__doc__.split("\n\n")[0])
+    p.add_argument("--n-scenarios", type=int, default=8, help="validation scenarios random:100000.. (default 8)")
+    p.add_argument("--decision-period", type=int, default=10, help="env steps per decision (default 10)")
+    p.add_argument("--climb-range", type=float, default=10.0, help="the climb action's largest rate, 1/s")
+    args = p.parse_args(argv)
+    if not 1 <= args.n_scenarios <= 1000:
+        p.error(f"--n-scenarios must be in [1, 1000], got {args.n_scenarios}")
+    rows = table(args.n_scenarios, args.decision_period, args.climb_range)
+    print(f"random:100000 .. random:{100000 + args.n_scenarios - 1}, the scratch_probe reward, decision period "
+          f"{args.decision_period}, climb range {args.climb_range:g} /s")
+    print(f"| {'rule':58s} | return | utilisation | past the peak |")
+    print(f"|{'-' * 60}|--------|-------------|---------------|")
+    for label, s in rows:
+        print(f"| {label:58s} | {s['return']:6.0f} | {s['utilisation']:11.3f} | "
+              f"{100 * s['time_past_peak_frac']:11.2f} % |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,44 @@
+"""Scripted rules on the dither probe: their actions follow the features, holding is the bare probe."""
+
+import numpy as np
+import pytest
+
+from agents.dither_probe import FEATURES
+from agents.probe_rules import ProbeRule, main, score
+from agents.registry import make_controller
+from agents.residual import ResidualPolicy, ResidualSpec
+from railgym.envs.readhesion import ReAdhesionEnv
+
+
+def _obs(slope, slipping):
+    feats = np.zeros((len(slope), len(FEATURES)))
+    feats[:, FEATURES.index("slope_over_target")] = slope
+    feats[:, FEATURES.index("slipping")] = slipping
+    return np.concatenate([np.full((len(slope), 5), 9.0), feats], axis=1)  # env columns: ignored
+
+
+def test_the_rule_climbs_left_of_its_threshold_backs_off_right_of_it_and_cuts_on_a_slip():
+    obs = _obs(np.array([3.0, 1.5, 3.0, -1.0]), np.array([0.0, 0.0, 1.0, 1.0]))
+    a, _ = ProbeRule(0.05, 2.0).predict(obs)
+    np.testing.assert_allclose(a, [[0, 0.05], [0, -0.05], [0, 0.05], [0, -0.05]], rtol=1e-6)
+    a, _ = ProbeRule(0.05, 2.0, slip_cut=True).predict(obs)
+    np.testing.assert_allclose(a, [[0, 0.05], [0, -0.05], [-1, -1], [-1, -1]], rtol=1e-6)
+    with pytest.raises(ValueError, match="climb"):
+        ProbeRule(1.5)
+    with pytest.raises(ValueError, match="threshold"):
+        ProbeRule(0.1, 30.0)
+
+
+def test_holding_is_the_bare_probe_and_the_score_is_the_episode_means():
+    kw = {"preset": "traction", "scenario": "dry", "max_creepage": None}
+    env = ReAdhesionEnv(**kw)
+    spec = ResidualSpec(base="dither_probe", scale=0.25, climb_range=10.0, features=True, decision_period=10)
+    held = score(ResidualPolicy(make_controller("dither_probe", env), ProbeRule(0.0), spec), env, ["dry"])
+    bare = score(make_controller("dither_probe", env), env, ["dry"])
+    assert held == bare  # a zero residual and a zero climb leave the probe's actions as they are
+    assert held["time_past_peak_frac"] == 0.0 and 0.0 < held["utilisation"] < 0.2  # the start torque, 2.5 %
+
+
+def test_cli_refuses_a_bad_count():
+    with pytest.raises(SystemExit):
+        main(["--n-scenarios", "0"])
