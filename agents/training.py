@@ -320,7 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a hyperparameter YAML of your own (default: the shipped agents/hyperparams/<algo>.yml)")
     ap.add_argument("--n-timesteps", type=float, default=None,
                     help="total env steps (default: from the YAML), rounded up to whole rollouts "
-                         "(PPO: n_steps x n_envs; SAC/TD3: train_freq x n_envs)")
+                         "(PPO: n_steps x n_envs; SAC/TD3: train_freq x n_envs); decisions with a residual "
+                         "decision_period")
     ap.add_argument("--n-envs", type=int, default=None)
     ap.add_argument("--seed", type=int, default=None, help="default 0")
     ap.add_argument("--seeds", type=int, nargs="+", default=None,
@@ -541,6 +542,13 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
         print(f"{run_dir}: {algo} ({cfg['recipe']}), seed {seed}, {n_total} steps"
               + (f" (--n-timesteps {cfg['n_timesteps_requested']:.0f} rounded up to whole rollouts of "
                  f"{cfg['rollout']} steps)" if n_total != int(cfg["n_timesteps_requested"]) else ""), flush=True)
+        period = residual.get("decision_period", 1) if isinstance(residual, dict) else 1
+        whole = isinstance(period, (int, float)) and not isinstance(period, bool) and float(period).is_integer()
+        if whole and period > 1:  # a bad value is refused below, by the residual spec
+            period = int(period)
+            print(f"{run_dir}: the policy decides every {period} env steps (residual decision_period): its steps, "
+                  f"--n-timesteps, --eval-freq and --save-freq count decisions, {n_total * period} env steps in all",
+                  flush=True)
 
     set_random_seed(seed)
     state = ck.load_pickle(ckpt[1] / "state.pkl") if ckpt else None
