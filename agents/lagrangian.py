@@ -18,7 +18,8 @@ way (a multiplier that had risen while early exploration slipped the wheel comes
 policy holds back, instead of keeping it at the start torque). The weight starts at the recipe's
 ``reward.past_peak`` and lives in the env's compiled reward weights, which training checkpoints save with
 the env, so a resumed run continues with it. TensorBoard logs ``train/past_peak_weight`` and
-``train/past_peak_frac``.
+``train/past_peak_frac``. With a residual ``decision_period`` K > 1 the tally reads the env at each
+decision, so ``c`` is that of every K-th env step (a systematic sample of the rollout's time).
 """
 
 from __future__ import annotations
