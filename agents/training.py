@@ -215,14 +215,22 @@ def make_vec_env(env_kwargs: dict, n_envs: int, seed: int, residual: dict | None
     venv = VecMonitor(EpisodeMetrics(raw), info_keywords=EPISODE_METRICS)
     if residual:
         from agents.registry import make_controller
-        from agents.residual import ResidualSpec, ResidualVecEnv
+        from agents.residual import ResidualVecEnv
 
-        try:
-            spec = ResidualSpec.from_dict(residual)
-        except ValueError as e:
-            raise SystemExit(str(e)) from None
+        spec = residual_spec(residual)
         venv = ResidualVecEnv(venv, make_controller(spec.base, raw), spec, seed=seed)
     return venv
+
+
+def residual_spec(residual: dict):
+    """The recipe's ``residual`` entry as an :class:`agents.residual.ResidualSpec` (a bad entry: SystemExit
+    with the spec's message)."""
+    from agents.residual import ResidualSpec
+
+    try:
+        return ResidualSpec.from_dict(residual)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
 
 
 def layers(venv) -> list:
@@ -542,10 +550,8 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
         print(f"{run_dir}: {algo} ({cfg['recipe']}), seed {seed}, {n_total} steps"
               + (f" (--n-timesteps {cfg['n_timesteps_requested']:.0f} rounded up to whole rollouts of "
                  f"{cfg['rollout']} steps)" if n_total != int(cfg["n_timesteps_requested"]) else ""), flush=True)
-        period = residual.get("decision_period", 1) if isinstance(residual, dict) else 1
-        whole = isinstance(period, (int, float)) and not isinstance(period, bool) and float(period).is_integer()
-        if whole and period > 1:  # a bad value is refused below, by the residual spec
-            period = int(period)
+        period = residual_spec(residual).decision_period if residual else 1
+        if period > 1:
             print(f"{run_dir}: the policy decides every {period} env steps (residual decision_period): its steps, "
                   f"--n-timesteps, --eval-freq and --save-freq count decisions, {n_total * period} env steps in all",
                   flush=True)
