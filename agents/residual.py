@@ -415,20 +415,29 @@ class ResidualPolicy:
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float32))
         base_state, pol_state, hold = (None, None, None) if state is None else (tuple(state) + (None,))[:3]
         base_action, base_state, aug = self.comp.observe(obs, base_state, episode_start)
-        res, pol_state = self.policy.predict(aug, state=pol_state, episode_start=episode_start,
-                                             deterministic=deterministic)
         period = self.comp.spec.decision_period
         if period == 1:
+            res, pol_state = self.policy.predict(aug, state=pol_state, episode_start=episode_start,
+                                                 deterministic=deterministic)
             return self.comp.act(base_action, res, base_state), (base_state, pol_state)
-        if pol_state is not None:
-            raise ValueError("residual decision_period > 1 needs a policy without a recurrent state")
-        # The decision of each env held for ``period`` steps from its episode's first step on, as in training.
-        res = np.asarray(res, dtype=np.float64).reshape(len(obs), -1)
+        # The decision of each env held for ``period`` steps from its episode's first step on, as in training:
+        # the policy runs on the envs that decide at this step only.
         if hold is None:
-            hold = {"res": res, "age": np.ones(len(obs), dtype=np.int64)}
+            decide, res = np.ones(len(obs), dtype=bool), None
         else:
             start = np.zeros(len(obs), bool) if episode_start is None else np.asarray(episode_start, bool)
-            decide = start | (hold["age"] >= period)
-            res = np.where(decide[:, None], res, hold["res"])
-            hold = {"res": res, "age": np.where(decide, 1, hold["age"] + 1)}
-        return self.comp.act(base_action, res, base_state), (base_state, pol_state, hold)
+            decide, res = start | (hold["age"] >= period), hold["res"].copy()
+        if decide.any():
+            rows = decide if not decide.all() else slice(None)
+            starts = None if episode_start is None else np.asarray(episode_start)[rows]
+            new, pol_state = self.policy.predict(aug[rows], state=pol_state, episode_start=starts,
+                                                 deterministic=deterministic)
+            if pol_state is not None:
+                raise ValueError("residual decision_period > 1 needs a policy without a recurrent state")
+            new = np.asarray(new, dtype=np.float64).reshape(int(decide.sum()), -1)
+            if res is None:
+                res = new
+            else:
+                res[decide] = new
+        age = np.ones(len(obs), dtype=np.int64) if hold is None else np.where(decide, 1, hold["age"] + 1)
+        return self.comp.act(base_action, res, base_state), (base_state, pol_state, {"res": res, "age": age})

@@ -62,7 +62,8 @@ def test_training_wrapper_holds_the_action_and_sums_the_rewards_as_the_evaluatio
         assert r_v[0] == total and not done[0]
         obs_v, decisions = obs_next, decisions + 1
     assert decisions == 40 and len(pol_train.seen) == 40
-    assert len(pol_eval.seen) == 40 * K  # the evaluation policy runs every step; only every K-th counts
+    assert len(pol_eval.seen) == 40  # the evaluation policy runs at the decisions only, on what training saw
+    np.testing.assert_array_equal(np.concatenate(pol_eval.seen), np.concatenate(pol_train.seen))
 
 
 def test_gymnasium_wrapper_equals_the_sb3_wrapper_across_an_episode_end():
@@ -123,3 +124,26 @@ def test_the_vector_wrapper_and_a_recurrent_policy_refuse_a_period():
     o, _ = env.reset(seed=0)
     with pytest.raises(ValueError, match="recurrent"):
         policy.predict(o[None], episode_start=np.array([True]))
+
+
+def test_a_batch_whose_episodes_start_apart_decides_as_each_env_alone():
+    spec = ResidualSpec.from_dict(SPEC)
+    env = ReAdhesionEnv(**KW)
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(60, 2, env.observation_space.shape[0])).astype(np.float32)
+    starts = np.zeros((60, 2), bool)
+    starts[0], starts[23, 1] = True, True  # env 1 starts a new episode at step 23: its phase moves
+    batch, state = ResidualPolicy(make_controller("dither_probe", env), _Feedback(), spec), None
+    together = []
+    for t in range(60):
+        a, state = batch.predict(obs[t], state=state, episode_start=starts[t])
+        together.append(a)
+    for i in range(2):
+        alone, state = ResidualPolicy(make_controller("dither_probe", env), _Feedback(), spec), None
+        for t in range(60):
+            a, state = alone.predict(obs[t, i:i + 1], state=state, episode_start=starts[t, i:i + 1])
+            np.testing.assert_array_equal(a[0], together[t][i])
+    # the policy runs on the deciding rows only: env 0 at 0, 5, .., 55 (env 1 with it up to 20), env 1 alone
+    # at 23, 28, .., 58
+    assert len(batch.policy.seen) == 20
+    assert [len(x) for x in batch.policy.seen[:5]] == [2, 2, 2, 2, 2] and len(batch.policy.seen[5]) == 1
