@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
 import subprocess
 import sys
 import tempfile
@@ -129,7 +130,7 @@ def main(argv=None) -> int:
     result = {"what": f"PPO, shipped residual_climb recipe ({args.n_envs} envs, n_steps {args.n_steps}, 5 epochs, "
                       "batch 256), env + learner",
               "torch_threads": args.torch_threads, "env_threads": args.env_threads, "cpus": os.cpu_count(),
-              "omp_wait_policy": wait,
+              "machine": cpu_model(), "omp_wait_policy": wait,
               "quiet": quiet, "loaded": loaded,
               "quiet_over_loaded": round(quiet["steps_per_s"] / loaded["steps_per_s"], 2),
               "command": prefix + "python benchmarks/bench_train.py "
@@ -138,6 +139,17 @@ def main(argv=None) -> int:
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0
+
+
+def cpu_model() -> str:
+    """The CPU's model name (Linux: /proc/cpuinfo), else the platform's processor or machine string."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 if __name__ == "__main__":
