@@ -16,6 +16,9 @@ level ``u_T``; :func:`teacher_action` is the policy action that applies it throu
 
 with ``a_base`` the probe's action (its level ``u`` plus the dither, the same dither as the teacher's).
 Where neither clips, the env applies the teacher's torque exactly; the fractions clipped are reported.
+The probe's level is floored above zero and the correction multiplies it, so a teacher's braking torque
+(the sensorless PI's recovery brakes with a negative torque) is out of the design's reach: clipped to the
+smallest torque it can apply; the fraction of the teacher's steps that brake is reported too.
 The recorded pairs (the policy's observation, that action) train the recipe's own network by regression
 of the Gaussian's mean on the action (mean squared error), and its value network on the discounted
 returns of the recorded rewards, normalised as VecNormalize normalises them in training. The result is
@@ -279,12 +282,14 @@ def main(argv: list[str] | None = None) -> int:
         rounds.append({"driver": "learner" if r else args.teacher, "episodes": len(eps),
                        "utilisation": float(np.mean([e["utilisation"] for e in eps])) if eps else None,
                        "time_past_peak_frac": float(np.mean([e["time_past_peak_frac"] for e in eps])) if eps else None,
-                       "clipped_frac": {"torque": float(demo.clipped_frac[0]), "level": float(demo.clipped_frac[1])}})
+                       "clipped_frac": {"torque": float(demo.clipped_frac[0]), "level": float(demo.clipped_frac[1])},
+                       "teacher_braking_frac": float(np.mean(demo.torques <= 0.0))})
         x, a, g = dataset(demos, vn, model.gamma)
         print(f"{args.run_dir}: round {r}: recorded {demo.rewards.size} steps driven by {rounds[-1]['driver']} in "
               f"{time.time() - t0:.0f} s ({len(eps)} episodes, utilisation {rounds[-1]['utilisation']}, time past "
               f"the peak {rounds[-1]['time_past_peak_frac']}); the teacher's action clipped: torque "
-              f"{100 * demo.clipped_frac[0]:.2f} %, level {100 * demo.clipped_frac[1]:.2f} %", flush=True)
+              f"{100 * demo.clipped_frac[0]:.2f} %, level {100 * demo.clipped_frac[1]:.2f} % (its torque <= 0, "
+              f"braking, on {100 * rounds[-1]['teacher_braking_frac']:.2f} % of the steps)", flush=True)
         epochs = args.epochs if r == 0 or args.dagger_epochs is None else args.dagger_epochs
         fitted = fit(model.policy, x, a, g, epochs, args.batch_size, args.lr)
         history.append(fitted)

@@ -129,6 +129,8 @@ def test_main_writes_a_checkpoint_that_train_py_resumes(tmp_path, capsys):
     meta = json.loads((run / "imitation.json").read_text())
     assert meta["teacher"] == "sensorless_pi" and meta["n_envs"] == 2
     assert [r["driver"] for r in meta["rounds"]] == ["sensorless_pi", "learner"]
+    assert meta["rounds"][0]["teacher_braking_frac"] < 0.1  # the PI brakes in its recoveries only
+    assert all(0.0 <= r["teacher_braking_frac"] <= 1.0 for r in meta["rounds"])
     assert [len(fitted) for fitted in meta["losses"]] == [6, 6]
     assert meta["losses"][0][-1]["action_mse"] < meta["losses"][0][0]["action_mse"]
     assert set(meta["validation"]) >= {"utilisation", "time_past_peak_frac"}
