@@ -16,9 +16,12 @@ level ``u_T``; :func:`teacher_action` is the policy action that applies it throu
 
 with ``a_base`` the probe's action (its level ``u`` plus the dither, the same dither as the teacher's).
 Where neither clips, the env applies the teacher's torque exactly; the fractions clipped are reported.
-The probe's level is floored above zero and the correction multiplies it, so a teacher's braking torque
-(the sensorless PI's recovery brakes with a negative torque) is out of the design's reach: clipped to the
-smallest torque it can apply; the fraction of the teacher's steps that brake is reported too.
+The probe's level is floored above zero and the correction multiplies it, so at a residual ``scale`` up
+to 1 (the recipes' 0.25) a teacher's braking torque (the sensorless PI's recovery brakes with a negative
+torque) is out of the design's reach: clipped to the smallest torque it can apply; the fraction of the
+teacher's steps that brake is reported. With a ``scale`` above 1 the correction reverses the torque, and
+``--hold-level`` keeps the probe's level while the teacher brakes (its own level is then negative), so
+that the level is where the teacher restores the torque to when the recovery ends.
 The recorded pairs (the policy's observation, that action) train the recipe's own network by regression
 of the Gaussian's mean on the action (mean squared error), and its value network on the discounted
 returns of the recorded rewards, normalised as VecNormalize normalises them in training. The result is
@@ -62,7 +65,7 @@ def check_spec(spec) -> None:
                          f"{spec.decision_period}")
 
 
-def teacher_action(spec, base_action, level, teacher_torque, teacher_level, dt: float):
+def teacher_action(spec, base_action, level, teacher_torque, teacher_level, dt: float, hold_level: bool = False):
     """The policy action ``(n, 2)`` that applies the teacher's torque and moves the base's level to the
     teacher's (see the module docstring), and which rows clipped, ``(n, 2)`` bool.
 
@@ -72,6 +75,9 @@ def teacher_action(spec, base_action, level, teacher_torque, teacher_level, dt: 
     :param teacher_torque: the teacher's action at the step, ``(n,)`` or ``(n, 1)``.
     :param teacher_level: the teacher's level after its step, ``(n,)``.
     :param dt: the control step [s].
+    :param hold_level: where the teacher's level is not positive (the sensorless PI's braking recovery),
+        hold the base's level (climb 0) and leave the braking to the torque correction, instead of driving
+        the level down at the largest rate.
     """
     base = np.asarray(base_action, dtype=np.float64).reshape(-1)
     want = np.asarray(teacher_torque, dtype=np.float64).reshape(-1)
@@ -80,6 +86,8 @@ def teacher_action(spec, base_action, level, teacher_torque, teacher_level, dt: 
     lvl = np.maximum(np.asarray(level, dtype=np.float64).reshape(-1), 1e-12)
     t_lvl = np.maximum(np.asarray(teacher_level, dtype=np.float64).reshape(-1), 1e-12)
     climb = np.log(t_lvl / lvl) / (spec.climb_range * dt)
+    if hold_level:
+        climb = np.where(np.asarray(teacher_level, dtype=np.float64).reshape(-1) > 0.0, climb, 0.0)
     raw = np.stack([res, climb], axis=1)
     clipped = np.abs(raw) > 1.0
     return np.clip(raw, -1.0, 1.0).astype(np.float32), clipped
@@ -103,7 +111,7 @@ class Demonstrations:
         return self.clipped.reshape(-1, 2).mean(axis=0)
 
 
-def collect(venv, teacher, steps: int, learner=None) -> Demonstrations:
+def collect(venv, teacher, steps: int, learner=None, hold_level: bool = False) -> Demonstrations:
     """Record ``steps`` steps of every env of ``venv`` (train.py's env stack: VecNormalize over
     :class:`agents.residual.ResidualVecEnv` over the railgym VecEnv) with the teacher's actions in the
     policy's action space. Without ``learner`` the teacher drives the envs (its torque applied through the
@@ -111,7 +119,7 @@ def collect(venv, teacher, steps: int, learner=None) -> Demonstrations:
     actions, ``(n, 2)``) the learner drives them and the teacher, labelling each step, is kept on the
     learner's operating point (DAgger): after each step its level is set to the probe's and its last
     output to the applied torque, so that its next decision starts from where the learner put the wheel.
-    VecNormalize's statistics update as in training."""
+    VecNormalize's statistics update as in training. ``hold_level``: :func:`teacher_action`'s."""
     from agents.residual import ResidualVecEnv
     from agents.training import layers
 
@@ -133,7 +141,8 @@ def collect(venv, teacher, steps: int, learner=None) -> Demonstrations:
             raise ValueError(f"imitation: the teacher {getattr(teacher, 'name', teacher)!r} keeps no level "
                              f"(state[{LEVEL!r}]); a teacher must integrate a torque level, as the sensorless PI")
         probe = rvec.get_wrapper_state()  # the base's action at this step and its state after it
-        act, clipped = teacher_action(spec, probe["base_action"], probe["state"][LEVEL], torque, t_state[LEVEL], dt)
+        act, clipped = teacher_action(spec, probe["base_action"], probe["state"][LEVEL], torque, t_state[LEVEL], dt,
+                                      hold_level)
         obs.append(orig.copy())
         acts.append(act)
         torques.append(np.asarray(torque, dtype=np.float32).reshape(-1))
@@ -221,6 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--epochs", type=int, default=15, help="epochs of each fit (after each round)")
     ap.add_argument("--dagger-rounds", type=int, default=0,
                     help="rounds of DAgger after the teacher's: the policy drives, the teacher labels, refit on all")
+    ap.add_argument("--hold-level", action="store_true",
+                    help="hold the probe's level while the teacher brakes (the correction brakes; needs a residual "
+                         "scale > 1 to reverse the torque)")
     ap.add_argument("--dagger-epochs", type=int, default=None,
                     help="epochs of each DAgger round's refit (default: --epochs)")
     ap.add_argument("--batch-size", type=int, default=2048)
@@ -276,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
     demos, rounds, history = [], [], []
     for r in range(args.dagger_rounds + 1):
         t0 = time.time()
-        demo = collect(exp.env, teacher, args.steps, learner=learner if r else None)
+        demo = collect(exp.env, teacher, args.steps, learner=learner if r else None, hold_level=args.hold_level)
         demos.append(demo)
         eps = demo.episodes
         rounds.append({"driver": "learner" if r else args.teacher, "episodes": len(eps),
@@ -309,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
         "teacher": args.teacher, "recipe": args.recipe, "seed": args.seed, "steps_per_env": args.steps,
         "n_envs": vn.num_envs, "epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr,
         "log_std": args.log_std, "dagger_rounds": args.dagger_rounds,
-        "dagger_epochs": args.dagger_epochs, "rounds": rounds,
+        "dagger_epochs": args.dagger_epochs, "hold_level": args.hold_level, "rounds": rounds,
         "losses": history, "validation": val,
         "command": command}, indent=2)
         + "\n")

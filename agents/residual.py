@@ -7,7 +7,9 @@ explores by slipping the wheel. A residual policy instead corrects a base contro
     a = clip(a_base (1 + scale * a_res), -1, 1),      a_res in [-1, 1],
 
 so its correction scales with the operating point on every rail, and an untrained policy (a_res = 0) is
-the base controller. The policy observes the env's observation and the base controller's action.
+the base controller. The policy observes the env's observation and the base controller's action. A
+``scale`` above 1 (up to 2) lets the correction reverse the torque, down to ``-(scale - 1) a_base``: a
+braking torque, as the sensorless PI's slip recovery applies.
 
 A base controller with integral action on its own set-point (the sensorless PI regulates the adhesion
 slope to ``s*``) integrates any constant torque correction away: in steady state the residual can only
@@ -89,8 +91,9 @@ class ResidualSpec:
     decision_period: int = 1  # env steps per policy decision: the policy's action is held that many steps
 
     def __post_init__(self) -> None:
-        if not 0.0 < float(self.scale) <= 1.0:
-            raise ValueError(f"residual scale must be in (0, 1], got {self.scale}")
+        if not 0.0 < float(self.scale) <= 2.0:
+            raise ValueError(f"residual scale must be in (0, 2] (above 1 the correction can reverse the torque), "
+                             f"got {self.scale}")
         if not 0.0 <= float(self.target_range) <= 3.0:
             raise ValueError(f"residual target_range must be in [0, 3] (log2 of the set-point ratio), got "
                              f"{self.target_range}")

@@ -37,6 +37,24 @@ def test_teacher_action_is_the_inverse_of_the_composition():
     assert clipped.all()
 
 
+def test_a_braking_teacher_is_reached_with_a_reversing_correction_and_a_held_level():
+    """The sensorless PI brakes in its recovery (its level negative): at a residual scale of 2 the
+    correction applies that torque, and ``hold_level`` keeps the probe's level where it was."""
+    spec = ResidualSpec(base="dither_probe", scale=2.0, climb_range=20.0, features=True)
+    base, level = np.array([0.2, 0.1]), np.array([0.19, 0.1])
+    brake = -0.3 * base
+    act, clipped = imitation.teacher_action(spec, base, level, brake, brake, DT, hold_level=True)
+    np.testing.assert_allclose(combine(base[:, None], act[:, :1], spec.scale)[:, 0], brake, rtol=1e-6)
+    np.testing.assert_array_equal(act[:, 1], [0.0, 0.0])
+    assert not clipped.any()
+    act, clipped = imitation.teacher_action(spec, base, level, brake, brake, DT)  # the level driven down
+    np.testing.assert_array_equal(act[:, 1], [-1.0, -1.0])
+    act, _ = imitation.teacher_action(SPEC, base, level, brake, brake, DT, hold_level=True)
+    np.testing.assert_array_equal(act[:, 0], [-1.0, -1.0])  # at scale 0.25 the torque cannot reverse
+    with pytest.raises(ValueError, match="scale"):
+        ResidualSpec(base="dither_probe", scale=2.5)
+
+
 @pytest.mark.parametrize("change, match", [({"climb_range": 0.0}, "climb_range"),
                                            ({"target_range": 0.5}, "target_range"),
                                            ({"decision_period": 10}, "decision_period")])

@@ -16,7 +16,7 @@ def test_combine_is_multiplicative_and_clipped():
     np.testing.assert_allclose(out[:, 0], [0.75, 0.02, -0.25, 1.0], rtol=1e-6)
     np.testing.assert_array_equal(combine(base, np.zeros_like(base), 0.5), base.astype(np.float32))
     with pytest.raises(ValueError, match="scale"):
-        ResidualPolicy(NoControl(), None, 1.5)
+        ResidualPolicy(NoControl(), None, 2.5)
 
 
 class _Constant:

@@ -67,6 +67,6 @@ def test_vector_wrapper_equals_the_sb3_composition():
 
 def test_bad_spec_is_refused():
     with pytest.raises(ValueError, match="scale"):
-        ResidualWrapper(gym.make("railgym/ReAdhesion-v0"), {"base": "sensorless_pi", "scale": 2.0})
+        ResidualWrapper(gym.make("railgym/ReAdhesion-v0"), {"base": "sensorless_pi", "scale": 2.5})
     with pytest.raises(TypeError, match="base"):
         ResidualWrapper(gym.make("railgym/ReAdhesion-v0"), 0.5)
