@@ -30,6 +30,13 @@ validation episodes' evaluation), so ``train.py --resume`` fine-tunes it and ``a
 / ``evaluate.py --policy`` read it as any other run; ``imitation.json`` records the teacher's own
 episodes, the clipped fractions, the losses and the options.
 
+``--dagger-rounds R`` adds R rounds of DAgger (Ross et al., 2011): the cloned policy (its deterministic
+mean) drives the envs, the teacher labels each step, and the network is refitted on all the recordings.
+The teacher is stateful (its integrator, its modes), so it runs alongside on the same observations and,
+after each step, takes the probe's level and the applied torque as its own (:data:`SYNCED`): its labels are
+its decisions from where the policy put the wheel. Its episodes' metrics per round (the policy's, from
+round 1 on) are in ``imitation.json``'s ``rounds``.
+
 A cloned policy has learned from a controller: it is not a from-scratch result (the README's Results keep
 the two apart).
 """
