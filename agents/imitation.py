@@ -144,7 +144,7 @@ def collect(venv, teacher, steps: int, learner=None, hold_level: bool = False) -
     obs, acts, torques, rews, dones, clips, episodes = [], [], [], [], [], [], []
     for _ in range(int(steps)):
         torque, t_state = teacher.predict(orig[:, :obs_dim], state=t_state, episode_start=start)
-        if LEVEL not in t_state:
+        if not isinstance(t_state, dict) or LEVEL not in t_state:
             raise ValueError(f"imitation: the teacher {getattr(teacher, 'name', teacher)!r} keeps no level "
                              f"(state[{LEVEL!r}]); a teacher must integrate a torque level, as the sensorless PI")
         probe = rvec.get_wrapper_state()  # the base's action at this step and its state after it
@@ -286,7 +286,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         raise SystemExit(str(e)) from None
     raw = training.layers(exp.env)[-1]
-    teacher = make_controller(args.teacher, raw)
+    try:
+        teacher = make_controller(args.teacher, raw)
+    except ValueError as e:
+        raise SystemExit(f"--teacher: {e}") from None
     vn, model = exp.env, exp.model
 
     def learner(obs):
@@ -295,7 +298,10 @@ def main(argv: list[str] | None = None) -> int:
     demos, rounds, history = [], [], []
     for r in range(args.dagger_rounds + 1):
         t0 = time.time()
-        demo = collect(exp.env, teacher, args.steps, learner=learner if r else None, hold_level=args.hold_level)
+        try:
+            demo = collect(exp.env, teacher, args.steps, learner=learner if r else None, hold_level=args.hold_level)
+        except ValueError as e:  # a teacher without a level to clone
+            raise SystemExit(f"--teacher {args.teacher}: {e}") from None
         demos.append(demo)
         eps = demo.episodes
         rounds.append({"driver": "learner" if r else args.teacher, "episodes": len(eps),

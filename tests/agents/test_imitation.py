@@ -158,6 +158,14 @@ def test_main_writes_a_checkpoint_that_train_py_resumes(tmp_path, capsys):
     assert json.loads((run / "status.json").read_text()) == {"finished": True, "num_timesteps": 256}
 
 
+def test_main_refuses_a_teacher_without_a_level(tmp_path):
+    with pytest.raises(SystemExit, match="--teacher no_control.*level"):
+        imitation.main(["--run-dir", str(tmp_path / "r"), "--teacher", "no_control", "--steps", "5",
+                        "--hyperparams", "n_envs:2"])
+    with pytest.raises(SystemExit, match="--teacher"):
+        imitation.main(["--run-dir", str(tmp_path / "r2"), "--teacher", "nonesuch", "--steps", "5"])
+
+
 def test_main_refuses_a_recipe_without_a_level(tmp_path):
     with pytest.raises(SystemExit, match="climb_range|residual base"):
         imitation.main(["--run-dir", str(tmp_path / "r"), "--recipe", "residual", "--steps", "10"])
