@@ -91,10 +91,10 @@ def teacher_action(spec, base_action, level, teacher_torque, teacher_level, dt: 
     safe = np.where(np.abs(base) > 1e-9, base, 1e-9)
     res = (want / safe - 1.0) / spec.scale
     lvl = np.maximum(np.asarray(level, dtype=np.float64).reshape(-1), 1e-12)
-    t_lvl = np.maximum(np.asarray(teacher_level, dtype=np.float64).reshape(-1), 1e-12)
-    climb = np.log(t_lvl / lvl) / (spec.climb_range * dt)
+    t_raw = np.asarray(teacher_level, dtype=np.float64).reshape(-1)
+    climb = np.log(np.maximum(t_raw, 1e-12) / lvl) / (spec.climb_range * dt)
     if hold_level:
-        climb = np.where(np.asarray(teacher_level, dtype=np.float64).reshape(-1) > 0.0, climb, 0.0)
+        climb = np.where(t_raw > 0.0, climb, 0.0)
     raw = np.stack([res, climb], axis=1)
     clipped = np.abs(raw) > 1.0
     return np.clip(raw, -1.0, 1.0).astype(np.float32), clipped
@@ -141,12 +141,14 @@ def collect(venv, teacher, steps: int, learner=None, hold_level: bool = False) -
     venv.reset()
     orig = venv.get_original_obs()
     t_state, start = None, np.ones(n, dtype=bool)
+    needed = SYNCED if learner is not None else (LEVEL,)
     obs, acts, torques, rews, dones, clips, episodes = [], [], [], [], [], [], []
-    for _ in range(int(steps)):
+    for t in range(int(steps)):
         torque, t_state = teacher.predict(orig[:, :obs_dim], state=t_state, episode_start=start)
-        if not isinstance(t_state, dict) or LEVEL not in t_state:
+        if t == 0 and not (isinstance(t_state, dict) and all(key in t_state for key in needed)):
             raise ValueError(f"imitation: the teacher {getattr(teacher, 'name', teacher)!r} keeps no level "
-                             f"(state[{LEVEL!r}]); a teacher must integrate a torque level, as the sensorless PI")
+                             f"(state entries {needed}); a teacher must integrate a torque level, as the "
+                             f"sensorless PI")
         probe = rvec.get_wrapper_state()  # the base's action at this step and its state after it
         act, clipped = teacher_action(spec, probe["base_action"], probe["state"][LEVEL], torque, t_state[LEVEL], dt,
                                       hold_level)
@@ -157,9 +159,6 @@ def collect(venv, teacher, steps: int, learner=None, hold_level: bool = False) -
         _, _, done, infos = venv.step(act if learner is None else learner(orig))
         orig = venv.get_original_obs()
         if learner is not None:
-            for key in SYNCED:
-                if key not in t_state:
-                    raise ValueError(f"imitation: the teacher's state has no {key!r} to follow the learner by")
             t_state[LEVEL] = np.array(rvec.get_wrapper_state()["state"][LEVEL], dtype=np.float64)
             t_state["u_prev"] = orig[:, PREV_ACTION].astype(np.float64)
         rews.append(np.asarray(venv.get_original_reward(), dtype=np.float64).copy())
