@@ -86,16 +86,26 @@ def export(run: Path, steps: int, prefix: Path, climb_guard: float | None = None
     if steps not in available(run):
         raise SystemExit(f"{run}: no complete checkpoint at {steps} steps; available: {available(run) or 'none'}")
     prefix.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(model, prefix.with_suffix(".zip"))
-    if vn.is_file():
-        shutil.copyfile(vn, prefix.parent / (prefix.name + "_vecnormalize.pkl"))
     cfg = yaml.safe_load((run / "config.yml").read_text())
     hp = cfg["hyperparams"]
+    env_kwargs = dict(hp.get("env_kwargs", {}))
+    if hp.get("privileged_critic"):
+        # The critic read the truth in training; the policy deployed is the actor alone, on the sensorless
+        # observation (agents/asymmetric.py).
+        from agents.asymmetric import export_checkpoint
+
+        export_checkpoint(model, vn, prefix.with_suffix(".zip"), prefix.parent / (prefix.name + "_vecnormalize.pkl"))
+        env_kwargs.pop("privileged", None)
+    else:
+        shutil.copyfile(model, prefix.with_suffix(".zip"))
+        if vn.is_file():
+            shutil.copyfile(vn, prefix.parent / (prefix.name + "_vecnormalize.pkl"))
     residual = hp.get("residual")
-    meta = {"algo": cfg["algo"], "env_kwargs": hp.get("env_kwargs", {}), "residual": residual,
+    meta = {"algo": cfg["algo"], "env_kwargs": env_kwargs, "residual": residual,
             "trained_with": {"run": str(run), "command": (run / "command.txt").read_text().strip()
                              if (run / "command.txt").is_file() else None, "seed": cfg.get("seed"),
-                             "steps": int(steps)}}
+                             "steps": int(steps),
+                             **({"critic": "privileged"} if hp.get("privileged_critic") else {})}}
     if climb_guard is not None:
         from agents.residual import ResidualSpec
 

@@ -539,6 +539,14 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
         if algo != "ppo":
             raise SystemExit(f"exploration_std schedules PPO's Gaussian policy; --algo {algo} has its own noise "
                              f"(action_noise)")
+    privileged_critic = hp.pop("privileged_critic", False)
+    if not isinstance(privileged_critic, bool):
+        raise SystemExit(f"privileged_critic must be true or false, got {privileged_critic!r}")
+    if privileged_critic:
+        if algo != "ppo" or policy != "MlpPolicy":
+            raise SystemExit(f"privileged_critic trains PPO's MlpPolicy with a critic that also reads the truth "
+                             f"(agents/asymmetric.py); got --algo {algo} with policy {policy}")
+        env_kwargs["privileged"] = True
     past_peak_budget = hp.pop("past_peak_budget", None)
     if past_peak_budget is not None:
         from agents.lagrangian import check_spec as check_budget
@@ -577,6 +585,12 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
         extra = {}
         if noise_spec:
             extra["action_noise"] = build_action_noise(noise_spec, env.action_space.shape[0])
+        if privileged_critic:
+            from agents.asymmetric import AsymmetricActorCriticPolicy, actor_columns
+
+            names = env.unwrapped.config.obs_names
+            policy = AsymmetricActorCriticPolicy
+            policy_kwargs = {**policy_kwargs, "actor_columns": actor_columns(names, env.observation_space.shape[0])}
         model = cls(policy, env, seed=seed, device=args.device, verbose=args.verbose, tensorboard_log=tb,
                     policy_kwargs=policy_kwargs, **build_schedules(hp), **extra)
     callback = RunCallback(run_dir, env_kwargs, residual, first_validation=VALIDATION_FIRST, **run_opts)
