@@ -30,6 +30,10 @@ the slip flag last rose (0 before any slip; tau = 1 s), and ``ln(u / u_slip)``, 
 level at the last slip (0 before any, clipped to [-5, 2]): how far the torque has been cut since. The
 slip flag fires at the onset of a slide only; after it a slow runaway on the falling side of the curve
 reads, to the slope estimate and the drift, much like the flat top near the peak.
+``DitherProbeExcess`` (``dither_probe_excess``) adds to those the excess torque ``J_eqv dw/dt`` of the last
+two steps, less the slip detector's allowance, over the applied torque (:data:`EXCESS_FEATURES`, clipped
+to [-2, 2]): the signal on which the sensorless PI's start ramp stops (the contact softening, at 8 % of the
+torque), which rises before the slip flag's thresholds are reached.
 
 The slip detector's allowance for torque steps is built from the torque the env *applied* (the
 observation's previous action), not from the probe's own output, so the steps of the policy's torque
@@ -47,6 +51,7 @@ from agents.sensorless_pi import NORMAL, DitherParams, SensorlessPI, _check
 FEATURES = ("slope_over_target", "window_clean", "level_change", "slipping", "drift_rel", "log_level_over_cap",
             "dither_rel")
 MEMORY_FEATURES = FEATURES + ("slip_memory", "level_vs_slip")
+EXCESS_FEATURES = MEMORY_FEATURES + ("excess_rel",)
 
 
 class DitherProbe:
@@ -64,11 +69,16 @@ class DitherProbe:
     batch_invariant = True  # rows computed elementwise: a batch gives each row's numbers bit for bit
 
     def __init__(self, scales: Scales, *, dither: DitherParams | dict | None = None, u_start: float = 0.025,
-                 u_min: float = 0.005, memory_s: float = 0.0):
+                 u_min: float = 0.005, memory_s: float = 0.0, excess: bool = False):
         _check("DitherProbe", "u_start", u_start, 0.0, 1.0)
         _check("DitherProbe", "u_min", u_min, 0.0, float(u_start))
         _check("DitherProbe", "memory_s", memory_s, 0.0, 60.0, lo_open=False)  # [s]; 0: no memory features
         self.memory_s = float(memory_s)
+        if not isinstance(excess, (bool, np.bool_)):
+            raise ValueError(f"DitherProbe.excess must be True or False, got {excess!r}")
+        if excess and self.memory_s <= 0.0:
+            raise ValueError("DitherProbe.excess needs the memory features (memory_s > 0)")
+        self.excess = bool(excess)
         self.s = scales
         # The PI's measurement and output stages, with the level in place of its integrator.
         self._m = SensorlessPI(scales, dither=dither, windup={"u_min": float(u_min)},
@@ -93,11 +103,13 @@ class DitherProbe:
         st["level_change"] = np.zeros(n)
         st["since_slip"] = np.full(n, np.inf)  # [s] since the slip flag last rose
         st["u_slip"] = np.zeros(n)  # the level at the last slip (0: none yet)
+        st["excess"] = np.zeros(n)  # the two-step excess torque over the torque
         return st
 
     def features(self, state) -> np.ndarray:
         """The measurement's signals, ``(n, 7)`` (:data:`FEATURES`; with ``memory_s`` > 0 ``(n, 9)``,
-        :data:`MEMORY_FEATURES`; see the module docstring)."""
+        :data:`MEMORY_FEATURES`; with ``excess`` too ``(n, 10)``, :data:`EXCESS_FEATURES`; see the module
+        docstring)."""
         s0 = self._m.slope.target
         u = np.maximum(state["u_i"], 1e-9)
         level = np.log(u / np.maximum(state["cap"], 1e-9))
@@ -108,6 +120,8 @@ class DitherProbe:
             seen = state["u_slip"] > 0.0
             cols += [np.exp(-state["since_slip"] / self.memory_s),
                      np.where(seen, clip(np.log(u / np.where(seen, state["u_slip"], 1.0)), -5.0, 2.0), 0.0)]
+        if self.excess:
+            cols.append(state["excess"])
         return np.stack(cols, axis=1).astype(np.float32)
 
     def scale_integrator(self, state, factor) -> None:
@@ -128,6 +142,10 @@ class DitherProbe:
         st["allow"] = m.detector.next_allow(st["allow"], applied, applied_prev,
                                             m.recovery.allow_dither * st["d"] * s.t_max)
         x, clean = m._measure(o, st, reset, mode)
+        # The PI's start-ramp signal: the two-step excess torque J dw/dt over the applied torque (floored at
+        # the ramp's stop_nm), before the slip detector's thresholds.
+        _, ex2 = m.detector.excess(x.a, st["a_prev"], st["allow"])
+        excess = np.where(reset, 0.0, clip(ex2 / np.maximum(np.abs(x.applied), m.ramp.stop_nm), -2.0, 2.0))
         level = clip(st["u_i"], self.u_min, np.maximum(x.cap, self.u_min))  # the dither follows the level
         u, u_i, clean, d = m._output(x, st, level, mode, clean, k)
         drift = np.where(x.full, m._drift_nm(st) / np.maximum(np.abs(x.applied), self.drift_floor_nm), 0.0)
@@ -144,7 +162,8 @@ class DitherProbe:
         st.update(k=k + 1, u_i=u_i, u_prev=u, w_prev=x.w, f_prev=x.f, a_prev=x.a, t_load_prev=x.t_load,
                   clean=clean, dither=x.dither, slope=x.slope, noise=noise, cap=np.maximum(x.cap, 1e-9),
                   drift=drift, slipping=x.slipping, d=d, applied_prev=applied, level_change=level_change,
-                  since_slip=np.where(rose, 0.0, st["since_slip"] + s.dt), u_slip=np.where(rose, u_i, st["u_slip"]))
+                  since_slip=np.where(rose, 0.0, st["since_slip"] + s.dt), u_slip=np.where(rose, u_i, st["u_slip"]),
+                  excess=excess)
         return u.astype(np.float32)[:, None], st
 
 
@@ -156,3 +175,15 @@ class DitherProbeMemory(DitherProbe):
 
     def __init__(self, scales: Scales, *, memory_s: float = 1.0, **kw):
         super().__init__(scales, memory_s=memory_s, **kw)
+
+
+class DitherProbeExcess(DitherProbeMemory):
+    """:class:`DitherProbeMemory` with the excess-torque feature (:data:`EXCESS_FEATURES`): ``J dw/dt`` over
+    the last two steps, less the slip detector's allowance, relative to the applied torque (clipped to
+    [-2, 2]): the signal the sensorless PI's start ramp stops on (the contact softening, at 8 % of the
+    torque), below the slip flag's thresholds. The registry base ``dither_probe_excess``."""
+
+    name = "dither_probe_excess"
+
+    def __init__(self, scales: Scales, **kw):
+        super().__init__(scales, excess=True, **kw)

@@ -20,6 +20,10 @@ policy holds back, instead of keeping it at the start torque). The weight starts
 the env, so a resumed run continues with it. TensorBoard logs ``train/past_peak_weight`` and
 ``train/past_peak_frac``. With a residual ``decision_period`` K > 1 the tally reads the env at each
 decision, so ``c`` is that of every K-th env step (a systematic sample of the rollout's time).
+
+A recipe's ``past_peak_schedule: {start: w0, end: w1}`` (:class:`PastPeakSchedule`) is the open-loop
+alternative, a curriculum: the weight goes log-linearly from ``w0`` at the first step to ``w1`` at the
+run's last, whatever the policy does.
 """
 
 from __future__ import annotations
@@ -97,3 +101,50 @@ class PastPeakLagrangian(BaseCallback):
         w[R_PAST] = next_weight(float(w[R_PAST]), frac, self.budget, self.lr, self.lo, self.hi)
         self.logger.record("train/past_peak_frac", frac)
         self.logger.record("train/past_peak_weight", float(w[R_PAST]))
+
+
+def check_schedule(spec) -> tuple[float, float]:
+    """``(start, end)`` of a ``past_peak_schedule`` entry (a dict with exactly those keys), validated."""
+    if not isinstance(spec, dict) or set(spec) != {"start", "end"}:
+        raise SystemExit(f"past_peak_schedule must be a mapping {{start: <weight>, end: <weight>}}, got {spec!r}")
+    out = []
+    for key in ("start", "end"):
+        v = spec[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.01 <= float(v) <= 100.0:
+            raise SystemExit(f"past_peak_schedule.{key} must be a number in [0.01, 100] (the past-peak weight), "
+                             f"got {v!r}")
+        out.append(float(v))
+    return out[0], out[1]
+
+
+def scheduled_weight(start: float, end: float, step: int, n_total: int) -> float:
+    """The past-peak weight at ``step`` of ``n_total``: log-linear from ``start`` to ``end``."""
+    frac = min(max(step / max(n_total, 1), 0.0), 1.0)
+    return math.exp(math.log(start) + frac * (math.log(end) - math.log(start)))
+
+
+class PastPeakSchedule(BaseCallback):
+    """A curriculum on the past-peak weight: at each rollout's start the env's weight is
+    :func:`scheduled_weight` of the step count (a recipe's ``past_peak_schedule: {start: w0, end: w1}``),
+    so that a policy can first learn that traction pays and that a slide is recovered from, under a light
+    weight, and is then held to the benchmark's price of the time past the peak. A function of the step
+    count alone: a resumed run continues the same schedule. TensorBoard logs ``train/past_peak_weight``."""
+
+    def __init__(self, start: float, end: float, n_total: int):
+        super().__init__(0)
+        self.start, self.end, self.n_total = float(start), float(end), int(n_total)
+        self._core = None
+
+    def _on_training_start(self) -> None:
+        raw = self.training_env.unwrapped
+        if not hasattr(raw, "core"):
+            raise SystemExit("past_peak_schedule needs the railgym VecEnv (railgym.envs.sb3_vec.RailVecEnv)")
+        self._core = raw.core
+
+    def _on_rollout_start(self) -> None:
+        w = scheduled_weight(self.start, self.end, self.model.num_timesteps, self.n_total)
+        self._core.task.weights[R_PAST] = w
+        self.logger.record("train/past_peak_weight", w)
+
+    def _on_step(self) -> bool:
+        return True

@@ -73,6 +73,9 @@ BASES: dict[str, ControllerSpec] = {
     "dither_probe_memory": ControllerSpec("dither_probe_memory", "agents.dither_probe", "DitherProbeMemory", {},
                                           "the dither probe with memory features: the time since the last slip "
                                           "and the level against the level at the slip"),
+    "dither_probe_excess": ControllerSpec("dither_probe_excess", "agents.dither_probe", "DitherProbeExcess", {},
+                                          "the dither probe with memory features and the excess torque over the "
+                                          "torque (the PI's start-ramp signal)"),
 }
 INFORMATION = ("sensorless", "ground_speed", "privileged")
 # Env options of a policy's training that the benchmark sets itself (its scenarios, preset and no early

@@ -552,6 +552,13 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
         from agents.lagrangian import check_spec as check_budget
 
         past_peak_budget = check_budget(past_peak_budget)
+    past_peak_schedule = hp.pop("past_peak_schedule", None)
+    if past_peak_schedule is not None:
+        from agents.lagrangian import check_schedule
+
+        past_peak_schedule = check_schedule(past_peak_schedule)
+        if past_peak_budget is not None:
+            raise SystemExit("give either past_peak_budget or past_peak_schedule: both set the past-peak weight")
     cls = algo_class(algo)
     n_total = int(cfg["n_timesteps"])
     if not args.resume:
@@ -607,6 +614,10 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
         from agents.lagrangian import PastPeakLagrangian
 
         recipe_callbacks.append(PastPeakLagrangian(*past_peak_budget))
+    if past_peak_schedule is not None:
+        from agents.lagrangian import PastPeakSchedule
+
+        recipe_callbacks.append(PastPeakSchedule(*past_peak_schedule, n_total))
     return Experiment(run_dir, algo, seed, env_kwargs, residual, n_total, model, env, callback, bool(normalize),
                       progress=args.progress, resumed_from=ckpt[0] if ckpt else None, config=cfg,
                       extra_callbacks=recipe_callbacks)

@@ -238,3 +238,49 @@ def test_memory_features_remember_the_slip_and_the_cut_since():
     assert ratio < np.log(0.55)
     with pytest.raises(ValueError, match="memory_s"):
         DitherProbe.from_env(env, memory_s=-1.0)
+
+
+def test_the_excess_feature_shows_the_softening_before_the_slip_flag():
+    """``dither_probe_excess``: the first nine features and the actions are the memory probe's; holding a
+    tenth of the torque limit on dry rail the excess torque stays below the PI's ramp stop (8 % of the
+    torque); above the peak it crosses that threshold no later than the slip flag rises, inside the slide
+    (creepage past the peak, below 0.3)."""
+    from agents.dither_probe import EXCESS_FEATURES, DitherProbeExcess, DitherProbeMemory
+    from agents.registry import make_controller
+
+    env = make_env("dry")
+    probe = make_controller("dither_probe_excess", env)
+    assert isinstance(probe, DitherProbeExcess)
+    mem = DitherProbeMemory.from_env(env)
+    obs, _ = env.reset(seed=0)
+    state, mstate, feats, infos = None, None, [], []
+    for k in range(400):
+        start = np.array([k == 0])
+        a, state = probe.predict(obs[None], state=state, episode_start=start)
+        b, mstate = mem.predict(obs[None], state=mstate, episode_start=start)
+        if k == 0:
+            for p, st in ((probe, state), (mem, mstate)):
+                p.scale_integrator(st, 0.1 / st["u_i"])
+        if k == 200:
+            peak = infos[-1]["peak_force_n"] / probe.s.force_per_torque / probe.s.t_max
+            for p, st in ((probe, state), (mem, mstate)):
+                p.scale_integrator(st, min(1.3 * peak, 0.95) / st["u_i"])
+        feats.append(probe.features(state)[0])
+        np.testing.assert_array_equal(feats[-1][:9], mem.features(mstate)[0])
+        np.testing.assert_array_equal(a, b)
+        obs, _, _, _, info = env.step(a[0])
+        infos.append(info)
+    f = np.array(feats)
+    assert f.shape == (400, len(EXCESS_FEATURES))
+    excess, slipping = f[:, EXCESS_FEATURES.index("excess_rel")], f[:, EXCESS_FEATURES.index("slipping")]
+    stop = probe._m.ramp.stop
+    assert np.all(excess[60:200] < stop) and np.all(np.abs(excess) <= 2.0)
+    k_soft = 201 + int(np.argmax(excess[201:] > stop))
+    assert excess[k_soft] > stop
+    rises = np.flatnonzero(slipping[201:] > 0)
+    assert rises.size and k_soft <= 201 + rises[0]
+    assert infos[k_soft]["creepage"] > infos[k_soft]["peak_creepage"] and infos[k_soft]["creepage"] < 0.3
+    with pytest.raises(ValueError, match="excess needs the memory features"):
+        DitherProbe.from_env(env, excess=True)
+    with pytest.raises(ValueError, match="excess must be True or False"):
+        DitherProbe.from_env(env, memory_s=1.0, excess=1)

@@ -77,3 +77,45 @@ def test_the_weight_follows_each_rollout_and_the_reward_uses_it(tmp_path):
     _, reward, _, _ = step(np.full(core.n, 0.3), raw._sensor_rngs)
     terms = core.info_rows()[:, I_TERMS:I_TERMS + len(TERM_NAMES)]
     np.testing.assert_allclose(reward, terms @ w, rtol=1e-12, atol=1e-12)
+
+
+def test_a_past_peak_schedule_sets_the_weight_at_each_rollout_and_the_reward_uses_it(tmp_path):
+    """``past_peak_schedule``: the weight at each rollout's start is the schedule's at that step count
+    (log-linear, 1 -> 16 over 384 steps), the reward is computed with it, and bad entries are named."""
+    from agents.lagrangian import PastPeakSchedule, check_schedule, scheduled_weight
+
+    assert scheduled_weight(1.0, 16.0, 192, 384) == pytest.approx(4.0, rel=1e-15)  # the geometric mean
+    assert scheduled_weight(1.0, 16.0, 999, 384) == pytest.approx(16.0, rel=1e-15)
+    args = training.build_parser().parse_args([
+        "--recipe", "scratch_probe", "--run-dir", str(tmp_path / "run"), "--n-timesteps", "384", "--n-envs", "2",
+        "--eval-freq", "0", "--no-progress", "--seed", "0", "--hyperparams", "n_steps:64", "batch_size:64",
+        "n_epochs:1", "past_peak_schedule:{start: 1.0, end: 16.0}"])
+    exp = training.setup(args)
+    (cb,) = [c for c in exp.extra_callbacks if isinstance(c, PastPeakSchedule)]
+    raw = exp.model.env.unwrapped
+    core = raw.core
+    seen = []
+    start = cb.on_rollout_start
+
+    def spy():
+        start()
+        seen.append((exp.model.num_timesteps, float(core.task.weights[R_PAST])))
+
+    cb.on_rollout_start = spy
+    training.learn(exp)
+    assert [s for s, _ in seen] == [0, 128, 256]
+    for steps, w in seen:
+        assert w == pytest.approx(scheduled_weight(1.0, 16.0, steps, 384), rel=1e-12)
+    w = core.task.weights.copy()
+    _, reward, _, _ = core.step(np.full(core.n, 0.3), raw._sensor_rngs)
+    terms = core.info_rows()[:, I_TERMS:I_TERMS + len(TERM_NAMES)]
+    np.testing.assert_allclose(reward, terms @ w, rtol=1e-12, atol=1e-12)
+    for spec, match in [({"start": 1.0}, "mapping"), ({"start": 0.0, "end": 5.0}, r"start must be a number in"),
+                        ({"start": 1.0, "end": True}, "past_peak_schedule.end")]:
+        with pytest.raises(SystemExit, match=match):
+            check_schedule(spec)
+    args = training.build_parser().parse_args([
+        "--recipe", "scratch_budget", "--run-dir", str(tmp_path / "both"), "--n-timesteps", "128", "--n-envs", "2",
+        "--eval-freq", "0", "--no-progress", "--hyperparams", "past_peak_schedule:{start: 1.0, end: 2.0}"])
+    with pytest.raises(SystemExit, match="either past_peak_budget or past_peak_schedule"):
+        training.setup(args)
