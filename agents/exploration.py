@@ -19,24 +19,34 @@ from stable_baselines3.common.callbacks import BaseCallback
 STD_RANGE = (1e-3, 5.0)
 
 
-def check_spec(spec) -> tuple[float, float]:
-    """``(start, end)`` of an ``exploration_std`` entry (a dict with exactly those keys), validated."""
+def check_start_end(spec, key: str, lo: float, hi: float, meaning: str) -> tuple[float, float]:
+    """``(start, end)`` of a recipe entry ``key: {start: .., end: ..}`` (exactly those keys), each a number in
+    ``[lo, hi]`` (``meaning``: what the numbers are, for the message); a bad entry: SystemExit naming it."""
     if not isinstance(spec, dict) or set(spec) != {"start", "end"}:
-        raise SystemExit(f"exploration_std must be a mapping {{start: <std>, end: <std>}}, got {spec!r}")
+        raise SystemExit(f"{key} must be a mapping {{start: <number>, end: <number>}}, got {spec!r}")
     out = []
-    for key in ("start", "end"):
-        v = spec[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not STD_RANGE[0] <= float(v) <= STD_RANGE[1]:
-            raise SystemExit(f"exploration_std.{key} must be a number in [{STD_RANGE[0]}, {STD_RANGE[1]}] (the "
-                             f"action's standard deviation), got {v!r}")
+    for end in ("start", "end"):
+        v = spec[end]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= float(v) <= hi:
+            raise SystemExit(f"{key}.{end} must be a number in [{lo}, {hi}] (the {meaning}), got {v!r}")
         out.append(float(v))
     return out[0], out[1]
 
 
-def scheduled_std(start: float, end: float, step: int, n_total: int) -> float:
-    """The std at ``step`` of ``n_total``: log-linear from ``start`` to ``end`` (``end`` from the last step on)."""
+def check_spec(spec) -> tuple[float, float]:
+    """``(start, end)`` of an ``exploration_std`` entry (a dict with exactly those keys), validated."""
+    return check_start_end(spec, "exploration_std", STD_RANGE[0], STD_RANGE[1], "action's standard deviation")
+
+
+def log_linear(start: float, end: float, step: int, n_total: int) -> float:
+    """The value at ``step`` of ``n_total``: log-linear from ``start`` to ``end`` (``end`` from the last step on)."""
     frac = min(max(step / max(n_total, 1), 0.0), 1.0)
     return math.exp(math.log(start) + frac * (math.log(end) - math.log(start)))
+
+
+def scheduled_std(start: float, end: float, step: int, n_total: int) -> float:
+    """The std at ``step`` of ``n_total``: log-linear from ``start`` to ``end`` (``end`` from the last step on)."""
+    return log_linear(start, end, step, n_total)
 
 
 class ExplorationSchedule(BaseCallback):

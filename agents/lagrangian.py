@@ -33,6 +33,7 @@ import math
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from agents.exploration import check_start_end, log_linear
 from railgym.envs.reward import R_PAST
 from railgym.envs.task import INFO_FIELDS
 
@@ -105,22 +106,12 @@ class PastPeakLagrangian(BaseCallback):
 
 def check_schedule(spec) -> tuple[float, float]:
     """``(start, end)`` of a ``past_peak_schedule`` entry (a dict with exactly those keys), validated."""
-    if not isinstance(spec, dict) or set(spec) != {"start", "end"}:
-        raise SystemExit(f"past_peak_schedule must be a mapping {{start: <weight>, end: <weight>}}, got {spec!r}")
-    out = []
-    for key in ("start", "end"):
-        v = spec[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.01 <= float(v) <= 100.0:
-            raise SystemExit(f"past_peak_schedule.{key} must be a number in [0.01, 100] (the past-peak weight), "
-                             f"got {v!r}")
-        out.append(float(v))
-    return out[0], out[1]
+    return check_start_end(spec, "past_peak_schedule", 0.01, 100.0, "past-peak weight")
 
 
 def scheduled_weight(start: float, end: float, step: int, n_total: int) -> float:
     """The past-peak weight at ``step`` of ``n_total``: log-linear from ``start`` to ``end``."""
-    frac = min(max(step / max(n_total, 1), 0.0), 1.0)
-    return math.exp(math.log(start) + frac * (math.log(end) - math.log(start)))
+    return log_linear(start, end, step, n_total)
 
 
 class PastPeakSchedule(BaseCallback):

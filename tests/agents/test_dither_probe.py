@@ -35,6 +35,32 @@ def run(probe, env, steps, level=None, seed=0):
     return {k: (np.array(v) if k != "info" else v) for k, v in out.items()}
 
 
+def drive_pair(probe, other, env, n_shared, steps=400):
+    """Both probes on one closed loop (``probe``'s actions): a tenth of the torque limit from the first step
+    (left of the peak on dry rail), 1.3 x the peak torque from step 200 (the wheel slides); at every step
+    the first ``n_shared`` features and the actions of the two agree. Returns the features, the infos, and
+    ``probe``'s state and the observation after the last step."""
+    obs, _ = env.reset(seed=0)
+    state, ostate, feats, infos = None, None, [], []
+    for k in range(steps):
+        start = np.array([k == 0])
+        a, state = probe.predict(obs[None], state=state, episode_start=start)
+        b, ostate = other.predict(obs[None], state=ostate, episode_start=start)
+        if k == 0:
+            for p, st in ((probe, state), (other, ostate)):
+                p.scale_integrator(st, 0.1 / st["u_i"])
+        if k == 200:
+            peak = infos[-1]["peak_force_n"] / probe.s.force_per_torque / probe.s.t_max
+            for p, st in ((probe, state), (other, ostate)):
+                p.scale_integrator(st, min(1.3 * peak, 0.95) / st["u_i"])
+        feats.append(probe.features(state)[0])
+        np.testing.assert_array_equal(feats[-1][:n_shared], other.features(ostate)[0])
+        np.testing.assert_array_equal(a, b)
+        obs, _, _, _, info = env.step(a[0])
+        infos.append(info)
+    return np.array(feats), infos, state, obs
+
+
 def test_level_is_held_and_the_dither_averages_out():
     env = make_env()
     probe = DitherProbe.from_env(env)
@@ -196,26 +222,7 @@ def test_memory_features_remember_the_slip_and_the_cut_since():
     env = make_env("dry")
     probe = make_controller("dither_probe_memory", env)
     assert isinstance(probe, DitherProbeMemory) and probe.memory_s == 1.0
-    obs, _ = env.reset(seed=0)
-    state, feats, infos = None, [], []
-    plain, pstate = DitherProbe.from_env(env), None
-    for k in range(400):
-        start = np.array([k == 0])
-        a, state = probe.predict(obs[None], state=state, episode_start=start)
-        b, pstate = plain.predict(obs[None], state=pstate, episode_start=start)
-        if k == 0:  # a tenth of the torque limit: left of the peak on dry rail
-            for p, st in ((probe, state), (plain, pstate)):
-                p.scale_integrator(st, 0.1 / st["u_i"])
-        if k == 200:  # then 1.3 x the peak torque: the wheel slides
-            peak = infos[-1]["peak_force_n"] / probe.s.force_per_torque / probe.s.t_max
-            for p, st in ((probe, state), (plain, pstate)):
-                p.scale_integrator(st, min(1.3 * peak, 0.95) / st["u_i"])
-        feats.append(probe.features(state)[0])
-        np.testing.assert_array_equal(feats[-1][:7], plain.features(pstate)[0])
-        np.testing.assert_array_equal(a, b)
-        obs, _, _, _, info = env.step(a[0])
-        infos.append(info)
-    f = np.array(feats)
+    f, infos, state, obs = drive_pair(probe, DitherProbe.from_env(env), env, 7)
     col = {name: f[:, i] for i, name in enumerate(MEMORY_FEATURES)}
     assert f.shape == (400, len(MEMORY_FEATURES))
     assert not col["slipping"][:200].any() and np.all(col["slip_memory"][:200] == 0.0)
@@ -251,26 +258,7 @@ def test_the_excess_feature_shows_the_softening_before_the_slip_flag():
     env = make_env("dry")
     probe = make_controller("dither_probe_excess", env)
     assert isinstance(probe, DitherProbeExcess)
-    mem = DitherProbeMemory.from_env(env)
-    obs, _ = env.reset(seed=0)
-    state, mstate, feats, infos = None, None, [], []
-    for k in range(400):
-        start = np.array([k == 0])
-        a, state = probe.predict(obs[None], state=state, episode_start=start)
-        b, mstate = mem.predict(obs[None], state=mstate, episode_start=start)
-        if k == 0:
-            for p, st in ((probe, state), (mem, mstate)):
-                p.scale_integrator(st, 0.1 / st["u_i"])
-        if k == 200:
-            peak = infos[-1]["peak_force_n"] / probe.s.force_per_torque / probe.s.t_max
-            for p, st in ((probe, state), (mem, mstate)):
-                p.scale_integrator(st, min(1.3 * peak, 0.95) / st["u_i"])
-        feats.append(probe.features(state)[0])
-        np.testing.assert_array_equal(feats[-1][:9], mem.features(mstate)[0])
-        np.testing.assert_array_equal(a, b)
-        obs, _, _, _, info = env.step(a[0])
-        infos.append(info)
-    f = np.array(feats)
+    f, infos, _, _ = drive_pair(probe, DitherProbeMemory.from_env(env), env, 9)
     assert f.shape == (400, len(EXCESS_FEATURES))
     excess, slipping = f[:, EXCESS_FEATURES.index("excess_rel")], f[:, EXCESS_FEATURES.index("slipping")]
     stop = probe._m.ramp.stop

@@ -13,6 +13,15 @@ from railgym.envs.reward import R_PAST, TERM_NAMES
 from railgym.envs.task import I_TERMS, INFO_FIELDS
 
 
+def tiny_run(tmp_path, recipe, *hyperparams):
+    """A training run of three rollouts of 2 envs x 64 steps (set up, not yet trained)."""
+    args = training.build_parser().parse_args([
+        "--recipe", recipe, "--run-dir", str(tmp_path / "run"), "--n-timesteps", "384", "--n-envs", "2",
+        "--eval-freq", "0", "--no-progress", "--seed", "0", "--hyperparams", "n_steps:64", "batch_size:64",
+        "n_epochs:1", *hyperparams])
+    return training.setup(args)
+
+
 def test_update_closed_form_and_bounds():
     assert next_weight(2.0, 0.01, 0.01, 0.1, 0.5, 20.0) == 2.0  # on budget: unchanged
     assert next_weight(2.0, 0.0, 0.01, 0.1, 0.5, 20.0) == pytest.approx(2.0 * math.exp(-0.1), rel=1e-15)
@@ -35,11 +44,7 @@ def test_bad_entries_are_named(spec, match):
 
 
 def test_the_weight_follows_each_rollout_and_the_reward_uses_it(tmp_path):
-    args = training.build_parser().parse_args([
-        "--recipe", "scratch_budget", "--run-dir", str(tmp_path / "run"), "--n-timesteps", "384", "--n-envs", "2",
-        "--eval-freq", "0", "--no-progress", "--seed", "0", "--hyperparams", "n_steps:64", "batch_size:64",
-        "n_epochs:1", "past_peak_budget:{budget: 0.01, lr: 0.5, min: 0.5, max: 20.0}"])
-    exp = training.setup(args)
+    exp = tiny_run(tmp_path, "scratch_budget", "past_peak_budget:{budget: 0.01, lr: 0.5, min: 0.5, max: 20.0}")
     (cb,) = [c for c in exp.extra_callbacks if isinstance(c, PastPeakLagrangian)]
     raw = exp.model.env.unwrapped  # under VecNormalize, the residual wrapper, VecMonitor, EpisodeMetrics
     core = raw.core
@@ -86,11 +91,7 @@ def test_a_past_peak_schedule_sets_the_weight_at_each_rollout_and_the_reward_use
 
     assert scheduled_weight(1.0, 16.0, 192, 384) == pytest.approx(4.0, rel=1e-15)  # the geometric mean
     assert scheduled_weight(1.0, 16.0, 999, 384) == pytest.approx(16.0, rel=1e-15)
-    args = training.build_parser().parse_args([
-        "--recipe", "scratch_probe", "--run-dir", str(tmp_path / "run"), "--n-timesteps", "384", "--n-envs", "2",
-        "--eval-freq", "0", "--no-progress", "--seed", "0", "--hyperparams", "n_steps:64", "batch_size:64",
-        "n_epochs:1", "past_peak_schedule:{start: 1.0, end: 16.0}"])
-    exp = training.setup(args)
+    exp = tiny_run(tmp_path, "scratch_probe", "past_peak_schedule:{start: 1.0, end: 16.0}")
     (cb,) = [c for c in exp.extra_callbacks if isinstance(c, PastPeakSchedule)]
     raw = exp.model.env.unwrapped
     core = raw.core
