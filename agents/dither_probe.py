@@ -47,6 +47,7 @@ import numpy as np
 
 from agents._common import PREV_ACTION, Scales, as_batch, batch_state, clip
 from agents.sensorless_pi import NORMAL, DitherParams, SensorlessPI, _check
+from railgym._validation import check_bool
 
 FEATURES = ("slope_over_target", "window_clean", "level_change", "slipping", "drift_rel", "log_level_over_cap",
             "dither_rel")
@@ -74,11 +75,9 @@ class DitherProbe:
         _check("DitherProbe", "u_min", u_min, 0.0, float(u_start))
         _check("DitherProbe", "memory_s", memory_s, 0.0, 60.0, lo_open=False)  # [s]; 0: no memory features
         self.memory_s = float(memory_s)
-        if not isinstance(excess, (bool, np.bool_)):
-            raise ValueError(f"DitherProbe.excess must be True or False, got {excess!r}")
-        if excess and self.memory_s <= 0.0:
+        self.excess = check_bool("DitherProbe", "excess", excess)
+        if self.excess and self.memory_s <= 0.0:
             raise ValueError("DitherProbe.excess needs the memory features (memory_s > 0)")
-        self.excess = bool(excess)
         self.s = scales
         # The PI's measurement and output stages, with the level in place of its integrator.
         self._m = SensorlessPI(scales, dither=dither, windup={"u_min": float(u_min)},
@@ -142,10 +141,11 @@ class DitherProbe:
         st["allow"] = m.detector.next_allow(st["allow"], applied, applied_prev,
                                             m.recovery.allow_dither * st["d"] * s.t_max)
         x, clean = m._measure(o, st, reset, mode)
-        # The PI's start-ramp signal: the two-step excess torque J dw/dt over the applied torque (floored at
-        # the ramp's stop_nm), before the slip detector's thresholds.
-        _, ex2 = m.detector.excess(x.a, st["a_prev"], st["allow"])
-        excess = np.where(reset, 0.0, clip(ex2 / np.maximum(np.abs(x.applied), m.ramp.stop_nm), -2.0, 2.0))
+        excess = st["excess"]
+        if self.excess:  # the PI's start-ramp signal: the two-step excess torque J dw/dt over the applied
+            # torque (floored at the ramp's stop_nm), before the slip detector's thresholds
+            _, ex2 = m.detector.excess(x.a, st["a_prev"], st["allow"])
+            excess = np.where(reset, 0.0, clip(ex2 / np.maximum(np.abs(x.applied), m.ramp.stop_nm), -2.0, 2.0))
         level = clip(st["u_i"], self.u_min, np.maximum(x.cap, self.u_min))  # the dither follows the level
         u, u_i, clean, d = m._output(x, st, level, mode, clean, k)
         drift = np.where(x.full, m._drift_nm(st) / np.maximum(np.abs(x.applied), self.drift_floor_nm), 0.0)

@@ -62,6 +62,15 @@ def check_spec(spec) -> tuple[float, float, float, float]:
     return vals["budget"], vals["lr"], vals["min"], vals["max"]
 
 
+def rail_core(training_env, option: str):
+    """The compiled env core (its reward weights) under the training env's wrappers (VecNormalize, the
+    residual wrapper, the monitors); ``option``: the recipe entry that needs it, for the message."""
+    raw = training_env.unwrapped
+    if not hasattr(raw, "core"):
+        raise SystemExit(f"{option} needs the railgym VecEnv (railgym.envs.sb3_vec.RailVecEnv)")
+    return raw.core
+
+
 def next_weight(weight: float, frac: float, budget: float, lr: float, lo: float, hi: float) -> float:
     """The multiplier's update after a rollout that spent ``frac`` of its time past the peak."""
     return float(min(max(weight * math.exp(lr * (frac - budget) / (frac + budget)), lo), hi))
@@ -78,10 +87,7 @@ class PastPeakLagrangian(BaseCallback):
         self._core = None
 
     def _on_training_start(self) -> None:
-        raw = self.training_env.unwrapped  # the VecEnv under VecNormalize, the residual wrapper, the monitors
-        if not hasattr(raw, "core"):
-            raise SystemExit("past_peak_budget needs the railgym VecEnv (railgym.envs.sb3_vec.RailVecEnv)")
-        self._core = raw.core
+        self._core = rail_core(self.training_env, "past_peak_budget")
         w = self._core.task.weights
         w[R_PAST] = min(max(float(w[R_PAST]), self.lo), self.hi)
 
@@ -127,10 +133,7 @@ class PastPeakSchedule(BaseCallback):
         self._core = None
 
     def _on_training_start(self) -> None:
-        raw = self.training_env.unwrapped
-        if not hasattr(raw, "core"):
-            raise SystemExit("past_peak_schedule needs the railgym VecEnv (railgym.envs.sb3_vec.RailVecEnv)")
-        self._core = raw.core
+        self._core = rail_core(self.training_env, "past_peak_schedule")
 
     def _on_rollout_start(self) -> None:
         w = scheduled_weight(self.start, self.end, self.model.num_timesteps, self.n_total)

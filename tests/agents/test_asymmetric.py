@@ -25,7 +25,7 @@ def test_actor_columns_skip_every_privileged_entry_and_keep_the_composition_feat
         actor_columns(NAMES, 5)
 
 
-def _model(tmp_path=None):
+def _model():
     from stable_baselines3 import PPO
 
     from agents.asymmetric import _SpacesEnv
