@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-ALGO_NAMES = ("ppo", "sac", "td3", "recurrent_ppo", "tqc")
+ALGO_NAMES = ("ppo", "sac", "td3", "ars", "recurrent_ppo", "tqc")
 
 
 def _algo(name: str):
@@ -19,6 +19,10 @@ def _algo(name: str):
         import stable_baselines3 as sb3
 
         return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[name]
+    if name == "ars":
+        from agents.ars import ARS
+
+        return ARS
     import sb3_contrib
 
     return {"recurrent_ppo": sb3_contrib.RecurrentPPO, "tqc": sb3_contrib.TQC}[name]

@@ -157,6 +157,9 @@ def _sample(trial, algo: str) -> list[str]:
         return [f"learning_rate:{lr!r}", f"n_epochs:{trial.suggest_int('n_epochs', 3, 10)}",
                 f"gae_lambda:{trial.suggest_float('gae_lambda', 0.9, 0.99)!r}",
                 f"clip_range:{trial.suggest_float('clip_range', 0.1, 0.3)!r}"]
+    if algo == "ars":
+        return [f"learning_rate:{trial.suggest_float('learning_rate', 0.005, 0.2, log=True)!r}",
+                f"delta_std:{trial.suggest_float('delta_std', 0.01, 0.1, log=True)!r}"]
     lr = trial.suggest_float("learning_rate", 1e-5, 1e-3, log=True)
     return [f"learning_rate:{lr!r}", f"tau:{trial.suggest_float('tau', 0.001, 0.05, log=True)!r}",
             f"batch_size:{trial.suggest_categorical('batch_size', [64, 128, 256])}"]

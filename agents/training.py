@@ -55,7 +55,7 @@ import numpy as np
 import yaml
 
 ENV_ID = "railgym/ReAdhesion-v0"
-ALGOS = ("ppo", "sac", "td3", "recurrent_ppo", "tqc")
+ALGOS = ("ppo", "sac", "td3", "ars", "recurrent_ppo", "tqc")
 CONTRIB_ALGOS = ("recurrent_ppo", "tqc")
 ON_POLICY = ("ppo", "recurrent_ppo")
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
@@ -87,6 +87,10 @@ def algo_class(name: str):
         import stable_baselines3 as sb3
 
         return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[name]
+    if name == "ars":
+        from agents.ars import ARS
+
+        return ARS
     if name not in CONTRIB_ALGOS:
         raise SystemExit(f"--algo must be one of {', '.join(ALGOS)}, got {name!r}")
     try:
@@ -183,6 +187,10 @@ def rollout_size(algo: str, hp: dict, n_envs: int) -> int:
     """Env steps per rollout: SB3 stops only between rollouts."""
     if algo in ON_POLICY:
         return int(hp.get("n_steps", 2048)) * n_envs
+    if algo == "ars":  # one episode on every sub-env per iteration
+        from agents.ars import episode_steps
+
+        return episode_steps(hp.get("env_kwargs") or {}) * n_envs
     tf = hp.get("train_freq", 1)
     if isinstance(tf, (list, tuple)):
         if len(tf) != 2 or tf[1] != "step":
@@ -559,6 +567,11 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
         past_peak_schedule = check_schedule(past_peak_schedule)
         if past_peak_budget is not None:
             raise SystemExit("give either past_peak_budget or past_peak_schedule: both set the past-peak weight")
+    scenario_curriculum = hp.pop("scenario_curriculum", None)
+    if scenario_curriculum is not None:
+        from agents.curriculum import check_spec as check_curriculum
+
+        scenario_curriculum = check_curriculum(scenario_curriculum)
     cls = algo_class(algo)
     n_total = int(cfg["n_timesteps"])
     if not args.resume:
@@ -618,6 +631,10 @@ def setup(args, argv_for_log: list[str] | None = None) -> Experiment | int:
         from agents.lagrangian import PastPeakSchedule
 
         recipe_callbacks.append(PastPeakSchedule(*past_peak_schedule, n_total))
+    if scenario_curriculum is not None:
+        from agents.curriculum import ScenarioCurriculum
+
+        recipe_callbacks.append(ScenarioCurriculum(env, *scenario_curriculum, n_total))
     return Experiment(run_dir, algo, seed, env_kwargs, residual, n_total, model, env, callback, bool(normalize),
                       progress=args.progress, resumed_from=ckpt[0] if ckpt else None, config=cfg,
                       extra_callbacks=recipe_callbacks)

@@ -46,6 +46,17 @@ class RailVecEnv(VecEnv):
         self._pending_seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
         return self._pending_seeds
 
+    def seed_each(self, seeds) -> list:
+        """Seed sub-env ``i`` with ``seeds[i]`` at its next reset (``seed(s)`` seeds it with ``s + i``); paired
+        sub-envs given one seed run the same scenario and sensor noise."""
+        seeds = list(seeds)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"RailVecEnv.seed_each: seeds must have one entry per sub-env ({self.num_envs}), "
+                             f"got {len(seeds)}")
+        self._pending_seeds = [check_int("RailVecEnv.seed_each", f"seeds[{i}]", s, 0, 2**63 - 1)
+                               for i, s in enumerate(seeds)]
+        return list(self._pending_seeds)
+
     def _reset_index(self, i: int) -> None:
         seed = self._pending_seeds[i]
         if seed is not None:
