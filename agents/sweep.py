@@ -11,8 +11,9 @@ complete. ``sweep.json`` lists every seed's exit code and last evaluation.
 
 ``--optimize N`` runs N trials of Optuna's TPE sampler (seeded by ``--seed``), each a short run with
 sampled ``learning_rate``, ``n_epochs``, ``gae_lambda`` and ``clip_range`` (PPO), ``learning_rate`` and
-``delta_std`` (ARS) or ``learning_rate``, ``tau`` and ``batch_size`` (SAC/TD3), scored by the mean reward of its last evaluation on the validation
-scenarios; ``--storage`` keeps the study (Optuna's own storage) so that a search can be continued.
+``delta_std`` (ARS) or ``learning_rate``, ``tau`` and ``batch_size`` (SAC/TD3), scored by the mean reward
+of its last evaluation on the validation scenarios; ``--storage`` keeps the study (Optuna's own storage)
+so that a search can be continued.
 """
 
 from __future__ import annotations
