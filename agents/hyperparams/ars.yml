@@ -16,12 +16,13 @@ railgym/ReAdhesion-v0:scratch_memory:
   n_envs: 32
   n_delta: 16
   n_top: 8
-  # The perturbation's scale on the normalised observation (seed 0, learning rate 0.05, validation
-  # utilisation of the unperturbed policy on random:100000-100003 at 3.84M steps): 0.003 0.10, 0.01 0.41,
-  # both at 0 % past the peak; at 0.03 (learning rates 0.02-0.1) 0.16-0.21 after 2.4-3.8M steps (24 other
-  # episodes of the training distribution). A wide
-  # perturbation scores each direction by how its neighbourhood fares, slides included, as action noise
-  # does; with common random numbers the narrow one still measures it.
+  # The perturbation's scale on the normalised observation. Exploratory runs (seed 0, learning rate 0.05,
+  # the unperturbed policy on four validation episodes at 3.84M steps): 0.003 reached 0.10 of the
+  # achievable traction, 0.01 0.41, both at 0 % past the peak; 0.03 (learning rates 0.02-0.1) 0.16-0.21
+  # after 2.4-3.8M steps (24 other episodes of the training distribution). With common random numbers a
+  # narrow perturbation still measures a direction; a wide one scores the direction's whole neighbourhood,
+  # slides included, as action noise does. This recipe's two seeds at 10M steps: 0.15-0.21 on the 24
+  # validation episodes (README's from-scratch variants).
   delta_std: 0.01
   learning_rate: 0.05
   n_timesteps: !!float 1e7
