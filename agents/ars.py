@@ -22,6 +22,8 @@ Why it is here: PPO, SAC and TD3 explore by adding noise to the actions, and the
 the *noisy* policy. On the re-adhesion task that noise is itself the hazard: a random walk of the torque
 level slides the wheel past the adhesion peak, and the noisy policy's best return is to hold a low torque
 (docs/training.md). ARS evaluates and improves exactly the deterministic policy that the benchmark runs.
+Measured on the from-scratch design, it removes the slides but hardly leaves the start torque: the valley
+between holding and recovering lies in the deterministic return as well (docs/training.md).
 
 The policy is SB3's ``ActorCriticPolicy`` (``"MlpPolicy"``): ``net_arch: []`` gives ARS's linear policy
 (``a = clip(W x + b)``), hidden layers an MLP. Only the actor (``mlp_extractor.policy_net`` and
