@@ -176,9 +176,7 @@ class ARS(BaseAlgorithm):
 
     # --- the env's bottom and its seeds ----------------------------------------------------------------
     def _railgym_env(self):
-        venv = self.env
-        while hasattr(venv, "venv"):
-            venv = venv.venv
+        venv = self.env.unwrapped  # (SB3's wrappers hand down to the VecEnv at the bottom)
         if not hasattr(venv, "seed_each"):
             raise TypeError(f"ARS needs railgym's RailVecEnv at the bottom of its env, got {type(venv).__name__}")
         return venv

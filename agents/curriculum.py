@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from stable_baselines3.common.callbacks import BaseCallback
 
+from agents.exploration import check_numbers
 from agents.lagrangian import rail_core
 
 MAX_DRAWS = 10_000  # rejection-sampling bound of one easy draw
@@ -24,16 +25,9 @@ MAX_DRAWS = 10_000  # rejection-sampling bound of one easy draw
 
 def check_spec(spec) -> tuple[float, float]:
     """``(easy_mu, until)`` of a ``scenario_curriculum`` entry (exactly those keys), validated."""
-    if not isinstance(spec, dict) or set(spec) != {"easy_mu", "until"}:
-        raise SystemExit(f"scenario_curriculum must be a mapping {{easy_mu: <number>, until: <number>}}, got {spec!r}")
-    out = []
-    for key, lo, hi, meaning in (("easy_mu", 0.0, 0.55, "least mu_0 of every rail segment in an easy scenario"),
-                                 ("until", 0.0, 1.0, "fraction of the run after which every scenario is unrestricted")):
-        v = spec[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo < float(v) <= hi:
-            raise SystemExit(f"scenario_curriculum.{key} must be a number in ({lo}, {hi}] (the {meaning}), got {v!r}")
-        out.append(float(v))
-    return out[0], out[1]
+    return check_numbers(spec, "scenario_curriculum", {
+        "easy_mu": (0.0, 0.55, True, "least mu_0 of every rail segment in an easy scenario"),
+        "until": (0.0, 1.0, True, "fraction of the run after which every scenario is unrestricted")})
 
 
 def least_mu(scenario) -> float:
@@ -55,14 +49,6 @@ class EasyFirstSource:
         if not getattr(base, "random", False):
             raise SystemExit("scenario_curriculum needs the random training scenarios (env option scenario: random)")
         self.base, self.easy_mu, self.p_unrestricted = base, float(easy_mu), 0.0
-
-    @property
-    def random(self) -> bool:
-        return True
-
-    @property
-    def name(self) -> str:
-        return self.base.name
 
     def draw(self, rng):
         if rng.random() < self.p_unrestricted:

@@ -19,18 +19,28 @@ from stable_baselines3.common.callbacks import BaseCallback
 STD_RANGE = (1e-3, 5.0)
 
 
+def check_numbers(spec, key: str, fields: dict) -> tuple[float, ...]:
+    """The values of a recipe entry ``key: {name: number, ...}`` with exactly the names of ``fields``, in
+    their order; ``fields[name] = (lo, hi, lo_open, meaning)``: the value must lie in ``[lo, hi]`` (``(lo,
+    hi]`` if ``lo_open``), ``meaning`` says what it is, for the message. A bad entry: SystemExit naming it."""
+    if not isinstance(spec, dict) or set(spec) != set(fields):
+        shape = ", ".join(f"{name}: <number>" for name in fields)
+        raise SystemExit(f"{key} must be a mapping {{{shape}}}, got {spec!r}")
+    out = []
+    for name, (lo, hi, lo_open, meaning) in fields.items():
+        v = spec[name]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                (lo < float(v) if lo_open else lo <= float(v)) and float(v) <= hi):
+            raise SystemExit(f"{key}.{name} must be a number in {'(' if lo_open else '['}{lo}, {hi}] (the {meaning}), "
+                             f"got {v!r}")
+        out.append(float(v))
+    return tuple(out)
+
+
 def check_start_end(spec, key: str, lo: float, hi: float, meaning: str) -> tuple[float, float]:
     """``(start, end)`` of a recipe entry ``key: {start: .., end: ..}`` (exactly those keys), each a number in
     ``[lo, hi]`` (``meaning``: what the numbers are, for the message); a bad entry: SystemExit naming it."""
-    if not isinstance(spec, dict) or set(spec) != {"start", "end"}:
-        raise SystemExit(f"{key} must be a mapping {{start: <number>, end: <number>}}, got {spec!r}")
-    out = []
-    for end in ("start", "end"):
-        v = spec[end]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= float(v) <= hi:
-            raise SystemExit(f"{key}.{end} must be a number in [{lo}, {hi}] (the {meaning}), got {v!r}")
-        out.append(float(v))
-    return out[0], out[1]
+    return check_numbers(spec, key, {"start": (lo, hi, False, meaning), "end": (lo, hi, False, meaning)})
 
 
 def check_spec(spec) -> tuple[float, float]:
