@@ -19,12 +19,12 @@ import argparse
 import importlib.metadata
 import json
 import os
-import platform
 import time
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from machine import cpu_model
 
 import railgym
 from railgym.envs.readhesion import ReAdhesionEnv
@@ -177,7 +177,7 @@ def main(argv=None) -> int:
         ratio = ours["sim_s_per_wall_s"] / gem_row["sim_s_per_wall_s"]
         print(f"\nsingle env (EKF, gym.make) / gym-electric-motor, simulated s per wall s: {ratio:,.0f}x")
     print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+    meta = {"machine": cpu_model(), "cpus": os.cpu_count(),
             "load_average_1min": os.getloadavg()[0], "command": "python benchmarks/bench_env.py",
             "numba_threads": int(__import__("numba").config.NUMBA_NUM_THREADS), "control_period_s": dt,
             "ratio_to_gym_electric_motor": ratio}

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numba as nb
 import numpy as np
+from machine import cpu_model
 
 from railgym.estimation import (
     DEFAULT_P0,
@@ -291,7 +292,7 @@ def main(argv=None) -> int:
         "load_average_at_start": loadavg(),
         "machine": {"python": sys.version.split()[0], "numpy": np.__version__, "numba": nb.__version__,
                     "platform": platform.platform(), "cpu_count": os.cpu_count(),
-                    "numba_threads": nb.get_num_threads(), "processor": platform.processor()},
+                    "numba_threads": nb.get_num_threads(), "processor": cpu_model()},
         "command": " ".join([Path(sys.argv[0]).as_posix()] + (argv if argv is not None else sys.argv[1:])),
     }
     res["compiled_run"] = bench_runs(m, u, z, args.repeats)

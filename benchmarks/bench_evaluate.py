@@ -17,10 +17,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 
 import numpy as np
+from machine import cpu_model
 
 
 def main(argv=None) -> int:
@@ -71,7 +71,7 @@ def main(argv=None) -> int:
         print(f"| {name} | {t_alone:.2f} | {t_batch:.3f} | {t_alone / t_batch:.1f}x |"
               + ("" if same else " (records differ)"), flush=True)
     print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+    meta = {"machine": cpu_model(), "cpus": os.cpu_count(),
             "load_average_1min": os.getloadavg()[0], "command": "python benchmarks/bench_evaluate.py",
             "alone": args.alone, "batch": args.batch, "episode_s": 30.0}
     write_json(args.out, {"meta": meta, "rows": rows})

@@ -38,6 +38,7 @@ from pathlib import Path  # noqa: E402
 
 import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
+from machine import cpu_model  # noqa: E402
 
 from railgym.physics.sample import AxleState  # noqa: E402
 from railgym.physics.simulation import LOG_SIZE, Simulator, run_torque_drive_kernel  # noqa: E402
@@ -124,7 +125,7 @@ def main(argv=None) -> dict:
     pinned = _pin(args.pin)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     results = {"machine": {"python": platform.python_version(), "numba": nb.__version__, "numpy": np.__version__,
-                           "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+                           "processor": cpu_model(), "cpus": os.cpu_count(),
                            "pinned": pinned, "numba_threads": nb.config.NUMBA_NUM_THREADS,
                            "load_average_1min_at_start": load},
                "presets": {name: bench(name, args.seconds, args.repeats) for name in args.presets}}
