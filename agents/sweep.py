@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
-from concurrent.futures import ProcessPoolExecutor
+import threading
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -91,11 +92,31 @@ def _last_eval(run_dir: Path) -> dict | None:
             "time_past_peak_frac": float(np.mean(ev["time_past_peak_frac"][-1]))}
 
 
+def _exit_on_sigterm(signum, frame):
+    raise SystemExit(128 + signum)
+
+
 def run_local(argvs: list[list[str]], jobs: int) -> list[int]:
+    """Each run's exit code, ``jobs`` runs at a time in spawned processes.
+
+    A sweep stopped by SIGTERM (``kill``) or Ctrl-C stops its running seeds with it: their processes are
+    terminated, and the seeds resume from their last checkpoints when the same command runs again."""
     if jobs == 1:
         return [_run_one(a) for a in argvs]
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        return list(pool.map(_run_one, argvs))
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _exit_on_sigterm) if in_main else None
+    pool = get_context("spawn").Pool(processes=jobs, maxtasksperchild=1)
+    try:
+        codes = pool.map(_run_one, argvs, chunksize=1)
+        pool.close()
+        return codes
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+        if in_main:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def run_ray(argvs: list[list[str]], jobs: int, storage: Path) -> list[int]:

@@ -4,8 +4,10 @@ where Ray is installed, on Ray Tune); the Optuna search (where optuna is install
 import importlib
 import io
 import json
+import signal
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -97,3 +99,48 @@ def test_optuna_search_keeps_its_study(tmp_path):
     assert len(done) == 2 and all("utilisation" in t.user_attrs for t in done)
     assert {"learning_rate", "n_epochs", "gae_lambda", "clip_range"} <= set(done[0].params)
     assert "best trial" in p.stdout
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (Linux /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="needs Linux /proc to find the workers")
+def test_a_killed_sweep_stops_its_seeds(tmp_path):
+    long = [a if a != "128" else "1000000" for a in TINY]
+    sweep = tmp_path / "sweep"
+    p = subprocess.Popen([sys.executable, str(ROOT / "train.py"), "--seeds", "1", "2", "--jobs", "2", "--run-dir",
+                          str(sweep), *long], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while not all((sweep / f"seed_{s}" / "checkpoints").is_dir() for s in (1, 2)):
+            assert p.poll() is None and time.monotonic() < deadline, "the seeds did not start"
+            time.sleep(0.5)
+        workers = _children(p.pid)
+        assert len(workers) >= 2
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=60) != 0
+        deadline = time.monotonic() + 60
+        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert not any(_alive(w) for w in workers), "a seed kept training after its sweep was killed"
+    finally:
+        if p.poll() is None:
+            p.kill()
