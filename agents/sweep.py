@@ -23,6 +23,7 @@ import os
 import signal
 import sys
 import threading
+import traceback
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -78,6 +79,9 @@ def _run_one(argv: list[str]) -> int:
     except SystemExit as e:  # a usage error in one run must not hide the others' results
         print(e, file=sys.stderr)
         return e.code if isinstance(e.code, int) else 1
+    except Exception:  # nor a crash: the seed's exit code says it failed, the others train on
+        traceback.print_exc()
+        return 1
 
 
 def _last_eval(run_dir: Path) -> dict | None:
