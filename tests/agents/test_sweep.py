@@ -72,6 +72,19 @@ def test_parallel_seeds_equal_sequential_seeds(tmp_path):
     assert (tmp_path / "seq" / "seed_1" / "final_model.zip").read_bytes() == before
 
 
+
+@pytest.mark.slow
+def test_a_crashing_seed_fails_alone(tmp_path):
+    """A seed whose run raises (here: its folder's config.yml is not YAML) reports exit code 1 with its
+    traceback; the other seed trains to the end, and the sweep's own exit code says one failed."""
+    (tmp_path / "sweep" / "seed_2").mkdir(parents=True)
+    (tmp_path / "sweep" / "seed_2" / "config.yml").write_text("algo: [unclosed\n")
+    p = run(["--seeds", "1", "2", "--jobs", "2", "--run-dir", str(tmp_path / "sweep"), *TINY], tmp_path)
+    assert p.returncode == 1, p.stdout + p.stderr[-2000:]
+    assert "seed 1: ok" in p.stdout and "seed 2: failed (exit code 1)" in p.stdout
+    assert "Traceback" in p.stderr
+    assert _final(tmp_path / "sweep", 1).is_file() and not _final(tmp_path / "sweep", 2).exists()
+
 @pytest.mark.slow
 @pytest.mark.skipif(not _has("ray.tune"), reason="Ray Tune is not installed (railgym[distributed])")
 def test_ray_seeds_equal_local_seeds(tmp_path):
