@@ -119,7 +119,7 @@ def run_local(argvs: list[list[str]], jobs: int) -> list[int]:
         raise
     finally:
         pool.join()
-        if in_main:
+        if in_main and previous is not None:  # None: a handler not set from Python, which cannot be restored
             signal.signal(signal.SIGTERM, previous)
 
 
