@@ -12,9 +12,12 @@ from pathlib import Path
 import numpy as np
 
 ALGO_NAMES = ("ppo", "sac", "td3", "ars", "recurrent_ppo", "tqc")
+CONTRIB_ALGOS = ("recurrent_ppo", "tqc")  # the ones from sb3-contrib, an optional dependency
 
 
-def _algo(name: str):
+def algo_class(name: str):
+    """The class of the algorithm ``name`` (one of :data:`ALGO_NAMES`); ImportError where it is one of
+    :data:`CONTRIB_ALGOS` and sb3-contrib is not installed."""
     if name in ("ppo", "sac", "td3"):
         import stable_baselines3 as sb3
 
@@ -23,6 +26,8 @@ def _algo(name: str):
         from agents.ars import ARS
 
         return ARS
+    if name not in CONTRIB_ALGOS:
+        raise ValueError(f"algo must be one of {ALGO_NAMES}, got {name!r}")
     import sb3_contrib
 
     return {"recurrent_ppo": sb3_contrib.RecurrentPPO, "tqc": sb3_contrib.TQC}[name]
@@ -101,7 +106,7 @@ class SB3Policy:
         model_path = Path(model_path)
         if not model_path.is_file():
             raise ValueError(f"model file {model_path} does not exist")
-        model = _algo(algo).load(str(model_path), device="cpu")
+        model = algo_class(algo).load(str(model_path), device="cpu")
         mean = var = None
         clip, eps = 10.0, 1e-8
         if vecnormalize_path is not None:

@@ -54,9 +54,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from agents import rl
+from agents.rl import ALGO_NAMES as ALGOS
+from agents.rl import CONTRIB_ALGOS
+
 ENV_ID = "railgym/ReAdhesion-v0"
-ALGOS = ("ppo", "sac", "td3", "ars", "recurrent_ppo", "tqc")
-CONTRIB_ALGOS = ("recurrent_ppo", "tqc")
 ON_POLICY = ("ppo", "recurrent_ppo")
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
@@ -83,22 +85,16 @@ def parse_kv(items: list[str] | None, what: str) -> dict:
 
 
 def algo_class(name: str):
-    if name in ("ppo", "sac", "td3"):
-        import stable_baselines3 as sb3
-
-        return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[name]
-    if name == "ars":
-        from agents.ars import ARS
-
-        return ARS
-    if name not in CONTRIB_ALGOS:
+    """:func:`agents.rl.algo_class` for the command line: a bad or missing algorithm is a SystemExit."""
+    if name not in ALGOS:
         raise SystemExit(f"--algo must be one of {', '.join(ALGOS)}, got {name!r}")
     try:
-        import sb3_contrib
+        return rl.algo_class(name)
     except ImportError:
+        if name not in CONTRIB_ALGOS:
+            raise
         raise SystemExit(f"--algo {name} needs sb3-contrib, which is not installed: pip install sb3-contrib "
                          f"(installed algorithms: {', '.join(installed_algos())})") from None
-    return {"recurrent_ppo": sb3_contrib.RecurrentPPO, "tqc": sb3_contrib.TQC}[name]
 
 
 def hyperparams_table(algo: str, path: Path | None = None) -> tuple[Path, dict]:
