@@ -114,24 +114,23 @@ def test_optuna_search_keeps_its_study(tmp_path):
     assert "best trial" in p.stdout
 
 
+def _stat(stat: Path) -> list[str] | None:
+    """A /proc/<pid>/stat's fields after the command name (state, parent pid, ...); None once it is gone."""
+    try:
+        return stat.read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+
+
 def _children(pid: int) -> list[int]:
-    """The processes whose parent is ``pid`` (Linux /proc)."""
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and fields[0] != "Z":
-            out.append(int(stat.parent.name))
-    return out
+    """The live processes whose parent is ``pid`` (Linux /proc)."""
+    return [int(s.parent.name) for s in Path("/proc").glob("[0-9]*/stat")
+            if (f := _stat(s)) is not None and int(f[1]) == pid and f[0] != "Z"]
 
 
 def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
+    f = _stat(Path(f"/proc/{pid}/stat"))
+    return f is not None and f[0] != "Z"
 
 
 @pytest.mark.slow
