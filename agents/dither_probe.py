@@ -35,6 +35,9 @@ two steps, less the slip detector's allowance, over the applied torque (:data:`E
 to [-2, 2]): the signal on which the sensorless PI's start ramp stops (the contact softening, at 8 % of the
 torque), which rises before the slip flag's thresholds are reached.
 
+:meth:`DitherProbe.clear_of_peak` reports, per env, whether the measurement reads the operating point
+clearly left of the peak, for a shield on the policy's climb (:mod:`agents.residual`'s ``climb_guard``).
+
 The slip detector's allowance for torque steps is built from the torque the env *applied* (the
 observation's previous action), not from the probe's own output, so the steps of the policy's torque
 correction do not read as slips; its noise estimate is updated only on steps whose torque change is the
@@ -122,6 +125,15 @@ class DitherProbe:
         if self.excess:
             cols.append(state["excess"])
         return np.stack(cols, axis=1).astype(np.float32)
+
+    def clear_of_peak(self, state, guard: float) -> np.ndarray:
+        """Per env: the operating point reads clearly left of the adhesion peak -- the slope estimate
+        exceeds ``guard`` x the nominal set-point ``s*_0`` and the slip flag is down -- or the estimate has
+        no whole dither period yet (at the episode start, where the level sits below the very-low-rail
+        peak). A policy's climb of the level is shielded elsewhere (:mod:`agents.residual`'s
+        ``climb_guard``); backing off never is."""
+        early = state["clean"] < self._m.n_win
+        return early | ((state["slope"] > float(guard) * self._m.slope.target) & ~state["slipping"])
 
     def scale_integrator(self, state, factor) -> None:
         """Multiply the torque level ``state["u_i"]`` by ``factor`` (per env), in place; the limits apply at

@@ -28,10 +28,14 @@ so the policy can climb to newly available adhesion faster than the PI's own int
 /s in the log domain), or back off sooner; unlike the torque residual, the change persists.
 ``climb_guard`` > 0 *shields* that climb: a positive ``a_climb`` acts only where the base reports the
 operating point clearly left of the peak (the sensorless PI: in its slope loop with a slope estimate above
-``climb_guard`` x its nominal set-point ``s*_0``, :meth:`~agents.sensorless_pi.SensorlessPI.clear_of_peak`);
-elsewhere it is set to zero (backing off is never blocked). The climb towards newly available adhesion,
-where the slope reads several times ``s*_0``, stays the policy's; pushing the integrator up near the peak,
-where the slope estimate (a 0.5 s window) lags the wheel, does not.
+``climb_guard`` x its nominal set-point ``s*_0``, :meth:`~agents.sensorless_pi.SensorlessPI.clear_of_peak`;
+the dither probe: its slope estimate above the same and no slip flag, or no whole dither period yet,
+:meth:`~agents.dither_probe.DitherProbe.clear_of_peak`); elsewhere it is set to zero (backing off is never
+blocked). The climb towards newly available adhesion, where the slope reads several times ``s*_0``, stays
+the policy's; pushing the integrator up near the peak, where the slope estimate (a 0.5 s window) lags the
+wheel, does not. ``guard_torque`` (with ``climb_guard`` > 0) extends the shield to the torque correction:
+there a positive correction is set to zero too. The shield never raises or lowers the torque by itself: a
+policy that always climbs, shielded, runs past the peak as often as no control does.
 ``start_spread`` > 0 (training only: ``ResidualVecEnv`` applies it, the evaluation policy and the
 Gymnasium wrappers do not) gives *exploring starts*: at each episode start the base's level is multiplied
 by ``exp(U(0, start_spread))``, drawn from the wrapper's seeded generator, so that a policy that drives
@@ -73,7 +77,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from agents._common import clip
 
 RESIDUAL_KEYS = ("base", "scale", "target_range", "features", "climb_range", "start_spread", "climb_guard",
-                 "decision_period")
+                 "guard_torque", "decision_period")
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,7 @@ class ResidualSpec:
     climb_range: float = 0.0  # [1/s] largest rate of the integrator action (0: none)
     start_spread: float = 0.0  # training only: exploring starts, the base's level x exp(U(0, start_spread))
     climb_guard: float = 0.0  # a positive climb only where the slope estimate > climb_guard x s*_0 (0: off)
+    guard_torque: bool = False  # the shield also holds a positive torque correction to zero there
     decision_period: int = 1  # env steps per policy decision: the policy's action is held that many steps
 
     def __post_init__(self) -> None:
@@ -114,6 +119,11 @@ class ResidualSpec:
         object.__setattr__(self, "decision_period", int(dp))
         if self.climb_guard > 0.0 and self.climb_range <= 0.0:
             raise ValueError("residual climb_guard shields the integrator action: it needs climb_range > 0")
+        if not isinstance(self.guard_torque, (bool, np.bool_)):
+            raise ValueError(f"residual guard_torque must be true or false, got {self.guard_torque!r}")
+        if self.guard_torque and self.climb_guard <= 0.0:
+            raise ValueError("residual guard_torque extends the climb shield to the torque correction: it needs "
+                             "climb_guard > 0")
 
     @classmethod
     def from_dict(cls, d: dict) -> ResidualSpec:
@@ -126,7 +136,7 @@ class ResidualSpec:
                    target_range=float(d.get("target_range", 0.0)), features=bool(d.get("features", False)),
                    climb_range=float(d.get("climb_range", 0.0)),
                    start_spread=float(d.get("start_spread", 0.0)),
-                   climb_guard=float(d.get("climb_guard", 0.0)),
+                   climb_guard=float(d.get("climb_guard", 0.0)), guard_torque=d.get("guard_torque", False),
                    decision_period=d.get("decision_period", 1))
 
     @property
@@ -193,12 +203,16 @@ class _Composition:
         if self.spec.target_range > 0.0:
             a_t = clip(res[:, 1], -1.0, 1.0)
             state["target"] = self.base.slope_target * np.exp2(self.spec.target_range * a_t)
+        clear = self.base.clear_of_peak(state, self.spec.climb_guard) if self.spec.climb_guard > 0.0 else None
         if self.spec.climb_range > 0.0:
             a_c = clip(res[:, self.spec.climb_index], -1.0, 1.0)
-            if self.spec.climb_guard > 0.0:
-                a_c = np.where(self.base.clear_of_peak(state, self.spec.climb_guard), a_c, np.minimum(a_c, 0.0))
+            if clear is not None:
+                a_c = np.where(clear, a_c, np.minimum(a_c, 0.0))
             self.base.scale_integrator(state, np.exp(self.spec.climb_range * self.base.s.dt * a_c))
-        return combine(base_action, res[:, :1], self.spec.scale)
+        torque = res[:, :1]
+        if self.spec.guard_torque:
+            torque = np.where(clear[:, None], torque, np.minimum(torque, 0.0))
+        return combine(base_action, torque, self.spec.scale)
 
     def extra_dims(self, n_env: int) -> int:
         if not self.spec.features:

@@ -117,6 +117,39 @@ def test_the_slope_estimate_and_the_runaway_signals_follow_the_truth():
     assert signal[k_past:].any() and k_sig - k_past < 100 and creep[k_sig] < 0.3
 
 
+def test_clear_of_peak_reads_the_side_of_the_peak_the_wheel_is_on():
+    """Before a whole dither period the probe has no estimate and reports clear (the start level is below
+    the very-low-rail peak); left of the peak on dry rail it reports clear at guard 1; after a torque step
+    to 1.3 x the peak, with the wheel past it, it reports not clear within a second, whatever the guard; and
+    it equals its definition (a clean window with the slope above guard x 0.6 and no slip flag) step by
+    step."""
+    env = make_env("dry")
+    probe = DitherProbe.from_env(env)
+    obs, info = env.reset(seed=0)
+    state, clear, past, rows = None, [], [], []
+    n = probe._m.n_win
+    for k in range(500):
+        a, state = probe.predict(obs[None], state=state, episode_start=np.array([k == 0]))
+        if k == 0:
+            probe.scale_integrator(state, 0.1 / state["u_i"])
+        if k == 250:
+            peak = info["peak_force_n"] / probe.s.force_per_torque / probe.s.t_max
+            probe.scale_integrator(state, min(1.3 * peak, 0.95) / state["u_i"])
+        c = bool(probe.clear_of_peak(state, 1.0)[0])
+        early = state["clean"][0] < n
+        assert c == (early or (state["slope"][0] > 0.6 and not state["slipping"][0]))
+        assert probe.clear_of_peak(state, 0.5)[0] >= c  # a lower guard blocks less
+        clear.append(c)
+        rows.append(early)
+        obs, _, _, _, info = env.step(a[0])
+        past.append(info["creepage"] > info["peak_creepage"])
+    clear, past, rows = np.array(clear), np.array(past), np.array(rows)
+    assert clear[:n - 1].all() and rows[:n - 1].all()
+    assert not past[:250].any() and clear[150:250].all()
+    k_past = 250 + int(np.argmax(past[250:]))
+    assert past[250:].any() and not clear[k_past:k_past + 100].all()
+
+
 def test_the_probe_is_a_base_not_a_benchmark_controller():
     from agents.registry import controller_names, factory, make_controller
 

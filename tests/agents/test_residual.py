@@ -188,9 +188,48 @@ def test_climb_guard_blocks_a_positive_climb_unless_the_slope_reads_clear_of_the
                        ({"climb_guard": 1.0}, "needs climb_range > 0")):
         with pytest.raises(ValueError, match=match):
             ResidualSpec.from_dict({"base": "sensorless_pi", **bad})
-    from agents.dither_probe import DitherProbe
 
-    probe_env = RailVecEnv(1, scenario="dry")
+    class LevelOnly:  # an integrator, no report of where it operates
+        def scale_integrator(self, state, factor):
+            pass
+
     with pytest.raises(ValueError, match="clear_of_peak"):
-        ResidualVecEnv(probe_env, DitherProbe.from_env(probe_env),
-                       ResidualSpec(base="dither_probe", climb_range=5.0, climb_guard=1.0))
+        ResidualSpec(base="level_only", climb_range=5.0, climb_guard=1.0).check_base(LevelOnly())
+
+
+def test_guard_torque_holds_a_positive_torque_correction_where_the_climb_is_shielded():
+    """On the dither probe with guard_torque, a positive torque correction acts only where the probe reads
+    clear of the peak, a negative one always; the climb shield is the same as without it."""
+    from agents.dither_probe import DitherProbe
+    from agents.residual import ResidualSpec, _Composition
+
+    kw = {"base": "dither_probe", "scale": 0.25, "climb_range": 20.0, "climb_guard": 1.0}
+    spec = ResidualSpec.from_dict({**kw, "guard_torque": True})
+    env = ReAdhesionEnv(scenario="dry", max_creepage=None)
+    base = DitherProbe.from_env(env)
+    comp, plain = _Composition(base, spec), _Composition(DitherProbe.from_env(env), ResidualSpec.from_dict(kw))
+    o, _ = env.reset(seed=0)
+    state = pstate = None
+    seen = {"held": 0, "passed": 0}
+    for k in range(600):
+        start = np.array([k == 0])
+        base_action, state, _ = comp.observe(o[None], state, start)
+        pbase, pstate, _ = plain.observe(o[None], pstate, start)
+        np.testing.assert_array_equal(base_action, pbase)
+        clear = bool(base.clear_of_peak(state, 1.0)[0])
+        a_res = 1.0 if k % 2 == 0 else -1.0
+        a_climb = 1.0 if k < 300 else 0.0  # climb into the peak and past it, then hold
+        a = comp.act(base_action, np.array([[a_res, a_climb]]), state)
+        b = plain.act(pbase, np.array([[a_res, a_climb]]), pstate)
+        np.testing.assert_array_equal(state["u_i"], pstate["u_i"])
+        held = a_res > 0 and not clear
+        np.testing.assert_allclose(a, combine(base_action, np.array([[0.0 if held else a_res]]), 0.25), rtol=0)
+        if a_res > 0:
+            seen["held" if held else "passed"] += 1
+            assert (a[0, 0] == b[0, 0]) == clear or b[0, 0] == a[0, 0] == 1.0
+        o, *_ = env.step(a[0])
+    assert seen["held"] > 0 and seen["passed"] > 0
+    for bad, match in (({**kw, "guard_torque": "yes"}, "guard_torque must be true or false"),
+                       ({**kw, "climb_guard": 0.0, "guard_torque": True}, "needs climb_guard > 0")):
+        with pytest.raises(ValueError, match=match):
+            ResidualSpec.from_dict(bad)
