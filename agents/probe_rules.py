@@ -6,12 +6,16 @@ probe's level through the residual composition's climb action and sees the probe
 is a hand-written policy of the same shape: it climbs by ``climb`` (a fraction of ``climb_range``) where
 the slope estimate reads above ``threshold`` x the PI's nominal set-point and backs off by as much below
 it; with ``slip_cut`` it also cuts the torque (the correction at -1 and the climb at -1) while the
-probe's slip flag is up. ``climb=0`` holds the start torque, the first basin of the from-scratch seeds.
+probe's slip flag is up; with ``threshold=None`` it climbs by ``climb`` always. ``climb=0`` holds the start
+torque, the first basin of the from-scratch seeds. ``--climb-guard G`` runs the rules through the residual
+composition's shield (:mod:`agents.residual`'s ``climb_guard``, with ``--guard-torque`` its
+``guard_torque``) and adds the rules that always climb: what the shield does with no policy behind it.
 The rules are not controllers to ship: they locate the intermediate behaviours between holding the start
 torque and the sensorless PI on the training reward, which a policy-gradient learner passes through.
 
     python -m agents.probe_rules                       # random:100000 .. 100007, the scratch_probe reward
     python -m agents.probe_rules --n-scenarios 24 --decision-period 1 --climb-range 20
+    python -m agents.probe_rules --n-scenarios 24 --decision-period 1 --climb-range 20 --climb-guard 0.5
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ SCRATCH_ENV = {"preset": "traction", "scenario": "random", "history": 4,
 #: (climb, threshold, slip_cut) of the rules the table compares
 RULES = ((0.0, 2.0, False), (0.02, 2.0, False), (0.05, 2.0, False), (0.05, 1.0, False),
          (0.02, 2.0, True), (0.05, 2.0, True), (0.05, 1.0, True))
+#: the rules that always climb, added with a shield (``--climb-guard``)
+ALWAYS_CLIMB = ((0.1, None, False), (0.3, None, False), (1.0, None, False))
 
 
 class ProbeRule:
@@ -36,25 +42,30 @@ class ProbeRule:
 
     batch_invariant = True
 
-    def __init__(self, climb: float, threshold: float = 2.0, slip_cut: bool = False):
+    def __init__(self, climb: float, threshold: float | None = 2.0, slip_cut: bool = False):
         if not 0.0 <= climb <= 1.0:
             raise ValueError(f"ProbeRule climb must be in [0, 1] (a fraction of climb_range), got {climb}")
-        if not -5.0 <= threshold <= 20.0:
-            raise ValueError(f"ProbeRule threshold must be in [-5, 20] (x the PI's set-point), got {threshold}")
-        self.climb, self.threshold, self.slip_cut = float(climb), float(threshold), bool(slip_cut)
+        if threshold is not None and not -5.0 <= threshold <= 20.0:
+            raise ValueError(f"ProbeRule threshold must be in [-5, 20] (x the PI's set-point) or None (climb "
+                             f"always), got {threshold}")
+        self.climb, self.slip_cut = float(climb), bool(slip_cut)
+        self.threshold = None if threshold is None else float(threshold)
 
     @property
     def label(self) -> str:
         if self.climb == 0.0:
             return "hold the start torque"
         cut = ", cut on the slip flag" if self.slip_cut else ""
+        if self.threshold is None:
+            return f"climb {self.climb:g} always{cut}"
         return f"climb {self.climb:g} where the slope > {self.threshold:g} s*{cut}"
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
         feats = obs[:, -len(FEATURES):]
         slope, slip = feats[:, FEATURES.index("slope_over_target")], feats[:, FEATURES.index("slipping")] > 0.5
-        climb = np.where(slope > self.threshold, self.climb, -self.climb)
+        climb = (np.full(len(obs), self.climb) if self.threshold is None
+                 else np.where(slope > self.threshold, self.climb, -self.climb))
         correction = np.zeros(len(obs))
         if self.slip_cut:
             climb = np.where(slip, -1.0, climb)
@@ -72,8 +83,10 @@ def score(controller, env, scenarios) -> dict:
             "time_past_peak_frac": float(np.mean([e.record["time_past_peak_frac"] for e in eps]))}
 
 
-def table(n_scenarios: int = 8, decision_period: int = 10, climb_range: float = 10.0, rules=RULES) -> list:
-    """[(label, score)] for each rule on the probe and for the sensorless PI, on ``random:100000 ..``."""
+def table(n_scenarios: int = 8, decision_period: int = 10, climb_range: float = 10.0, rules=RULES,
+          climb_guard: float = 0.0, guard_torque: bool = False) -> list:
+    """[(label, score)] for each rule on the probe and for the sensorless PI, on ``random:100000 ..``; with
+    ``climb_guard`` > 0 the rules run shielded."""
     from agents.registry import make_controller
     from agents.residual import ResidualPolicy, ResidualSpec
     from railgym.envs.readhesion import ReAdhesionEnv
@@ -81,7 +94,7 @@ def table(n_scenarios: int = 8, decision_period: int = 10, climb_range: float = 
     env = ReAdhesionEnv(**SCRATCH_ENV)
     scenarios = [f"random:{100000 + i}" for i in range(n_scenarios)]
     spec = ResidualSpec(base="dither_probe", scale=0.25, climb_range=climb_range, features=True,
-                        decision_period=decision_period)
+                        decision_period=decision_period, climb_guard=climb_guard, guard_torque=guard_torque)
     rows = []
     for climb, threshold, cut in rules:
         rule = ProbeRule(climb, threshold, cut)
@@ -96,12 +109,24 @@ def main(argv=None) -> None:
     p.add_argument("--n-scenarios", type=int, default=8, help="validation scenarios random:100000.. (default 8)")
     p.add_argument("--decision-period", type=int, default=10, help="env steps per decision (default 10)")
     p.add_argument("--climb-range", type=float, default=10.0, help="the climb action's largest rate, 1/s")
+    p.add_argument("--climb-guard", type=float, default=0.0, metavar="G",
+                   help="run the rules shielded (agents/residual.py's climb_guard, in [0, 10]; 0: off) and add "
+                        "the rules that always climb")
+    p.add_argument("--guard-torque", action="store_true", help="the shield holds the torque correction too")
     args = p.parse_args(argv)
     if not 1 <= args.n_scenarios <= 1000:
         p.error(f"--n-scenarios must be in [1, 1000], got {args.n_scenarios}")
-    rows = table(args.n_scenarios, args.decision_period, args.climb_range)
+    if not 0.0 <= args.climb_guard <= 10.0:
+        p.error(f"--climb-guard must be in [0, 10], got {args.climb_guard}")
+    if args.guard_torque and args.climb_guard <= 0.0:
+        p.error("--guard-torque needs --climb-guard > 0")
+    rules = RULES + ALWAYS_CLIMB if args.climb_guard > 0.0 else RULES
+    rows = table(args.n_scenarios, args.decision_period, args.climb_range, rules, args.climb_guard,
+                 args.guard_torque)
+    shield = (f", shielded at climb_guard {args.climb_guard:g}{' with guard_torque' if args.guard_torque else ''}"
+              if args.climb_guard > 0.0 else "")
     print(f"random:100000 .. random:{100000 + args.n_scenarios - 1}, the scratch_probe reward, decision period "
-          f"{args.decision_period}, climb range {args.climb_range:g} /s")
+          f"{args.decision_period}, climb range {args.climb_range:g} /s{shield}")
     print(f"| {'rule':58s} | return | utilisation | past the peak |")
     print(f"|{'-' * 60}|--------|-------------|---------------|")
     for label, s in rows:

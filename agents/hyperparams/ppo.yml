@@ -209,3 +209,30 @@ railgym/ReAdhesion-v0:scratch_budget:
     lr: 0.1
     min: 0.5
     max: 20.0
+
+# scratch_shielded (rl_scratch): scratch_memory at exploration std 0.61 (log_std_init -0.5), 2M steps, with
+# the scenario curriculum (agents/curriculum.py: every rail segment's mu_0 >= 0.2 at first, the full
+# distribution mixed in by half-way) and the climbs shielded (residual climb_guard 0.5 and guard_torque: a
+# positive change of the level or torque correction acts only where the probe's slope estimate reads above
+# half the PI's set-point 0.6 with no slip flag; backing off is never blocked). The shield moves no torque
+# by itself (python -m agents.probe_rules --climb-guard 0.5: rules that always climb slide as no control
+# does). Five seeds held out: 0.677 across the seeds, IQM 0.748, at 6.9 % of the time past the peak
+# (without the shield 0.642 at 15.6 %, two of five seeds conservative; with only the climb shielded 0.760,
+# IQM 0.761, at 6.0 %). Seed 1's 1.8M checkpoint, the best on validation (0.846 / 1.93 %), is rl_scratch.
+railgym/ReAdhesion-v0:scratch_shielded:
+  <<: *scratch_probe
+  n_timesteps: !!float 2e6
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -0.5
+    activation_fn: tanh
+  scenario_curriculum:
+    easy_mu: 0.2
+    until: 0.5
+  residual:
+    base: dither_probe_memory
+    scale: 0.25
+    climb_range: 20.0
+    features: true
+    climb_guard: 0.5
+    guard_torque: true

@@ -27,6 +27,10 @@ def test_the_rule_climbs_left_of_its_threshold_backs_off_right_of_it_and_cuts_on
         ProbeRule(1.5)
     with pytest.raises(ValueError, match="threshold"):
         ProbeRule(0.1, 30.0)
+    always = ProbeRule(0.3, None)  # climbs whatever the slope reads
+    a, _ = always.predict(obs)
+    np.testing.assert_allclose(a, [[0, 0.3]] * 4, rtol=1e-6)
+    assert always.label == "climb 0.3 always"
 
 
 def test_holding_is_the_bare_probe_and_the_score_is_the_episode_means():
@@ -42,3 +46,18 @@ def test_holding_is_the_bare_probe_and_the_score_is_the_episode_means():
 def test_cli_refuses_a_bad_count():
     with pytest.raises(SystemExit):
         main(["--n-scenarios", "0"])
+    for bad in (["--climb-guard", "11"], ["--guard-torque"]):
+        with pytest.raises(SystemExit):
+            main(bad)
+
+
+def test_the_shield_alone_holds_no_torque_a_constant_climb_slides_as_no_control_does():
+    """A rule that always climbs, shielded, climbs to the demand on a rail whose peak lies below it and
+    slides: the shield vetoes climbs where the slope reads low but never backs off."""
+    from agents.probe_rules import table
+
+    rows = dict(table(1, decision_period=1, climb_range=20.0, rules=((1.0, None, False),), climb_guard=0.5,
+                      guard_torque=True))
+    shielded = rows["climb 1 always"]
+    assert shielded["time_past_peak_frac"] > 0.3 and shielded["time_past_peak_frac"] > \
+        5 * rows["sensorless PI"]["time_past_peak_frac"]
