@@ -34,8 +34,9 @@ the dither probe: its slope estimate above the same and no slip flag, or no whol
 blocked). The climb towards newly available adhesion, where the slope reads several times ``s*_0``, stays
 the policy's; pushing the integrator up near the peak, where the slope estimate (a 0.5 s window) lags the
 wheel, does not. ``guard_torque`` (with ``climb_guard`` > 0) extends the shield to the torque correction:
-there a positive correction is set to zero too. The shield never raises or lowers the torque by itself: a
-policy that always climbs, shielded, runs past the peak as often as no control does.
+there a positive correction is set to zero too. The shield never raises or lowers the torque by itself: on
+the dither probe a rule that always climbs, shielded, runs past the peak about as often as no control
+does (``python -m agents.probe_rules --climb-guard 0.5``).
 ``start_spread`` > 0 (training only: ``ResidualVecEnv`` applies it, the evaluation policy and the
 Gymnasium wrappers do not) gives *exploring starts*: at each episode start the base's level is multiplied
 by ``exp(U(0, start_spread))``, drawn from the wrapper's seeded generator, so that a policy that drives
