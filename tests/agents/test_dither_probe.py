@@ -126,7 +126,7 @@ def test_clear_of_peak_reads_the_side_of_the_peak_the_wheel_is_on():
     env = make_env("dry")
     probe = DitherProbe.from_env(env)
     obs, info = env.reset(seed=0)
-    state, clear, past, rows = None, [], [], []
+    state, clear, past, no_estimate = None, [], [], []
     n = probe._m.n_win
     for k in range(500):
         a, state = probe.predict(obs[None], state=state, episode_start=np.array([k == 0]))
@@ -140,11 +140,11 @@ def test_clear_of_peak_reads_the_side_of_the_peak_the_wheel_is_on():
         assert c == (early or (state["slope"][0] > 0.6 and not state["slipping"][0]))
         assert probe.clear_of_peak(state, 0.5)[0] >= c  # a lower guard blocks less
         clear.append(c)
-        rows.append(early)
+        no_estimate.append(early)
         obs, _, _, _, info = env.step(a[0])
         past.append(info["creepage"] > info["peak_creepage"])
-    clear, past, rows = np.array(clear), np.array(past), np.array(rows)
-    assert clear[:n - 1].all() and rows[:n - 1].all()
+    clear, past, no_estimate = np.array(clear), np.array(past), np.array(no_estimate)
+    assert clear[:n - 1].all() and no_estimate[:n - 1].all()
     assert not past[:250].any() and clear[150:250].all()
     k_past = 250 + int(np.argmax(past[250:]))
     assert past[250:].any() and not clear[k_past:k_past + 100].all()
