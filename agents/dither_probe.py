@@ -33,7 +33,11 @@ reads, to the slope estimate and the drift, much like the flat top near the peak
 ``DitherProbeExcess`` (``dither_probe_excess``) adds to those the excess torque ``J_eqv dw/dt`` of the last
 two steps, less the slip detector's allowance, over the applied torque (:data:`EXCESS_FEATURES`, clipped
 to [-2, 2]): the signal on which the sensorless PI's start ramp stops (the contact softening, at 8 % of the
-torque), which rises before the slip flag's thresholds are reached.
+torque), which rises before the slip flag's thresholds are reached. ``DitherProbeRecovery``
+(``dither_probe_recovery``) adds to the memory features the signal the PI's slip recovery leaves its
+braking mode on (:data:`RECOVERY_FEATURES`): since the slip flag last rose, how far the adhesion-force
+estimate has risen from its least and how far it has fallen since the largest after that least (a wheel
+brought back over the peak reads a rise, then a fall).
 
 :meth:`DitherProbe.clear_of_peak` reports, per env, whether the measurement reads the operating point
 clearly left of the peak, for a shield on the policy's climb (:mod:`agents.residual`'s ``climb_guard``).
@@ -56,6 +60,7 @@ FEATURES = ("slope_over_target", "window_clean", "level_change", "slipping", "dr
             "dither_rel")
 MEMORY_FEATURES = FEATURES + ("slip_memory", "level_vs_slip")
 EXCESS_FEATURES = MEMORY_FEATURES + ("excess_rel",)
+RECOVERY_FEATURES = MEMORY_FEATURES + ("force_rise", "force_fall")
 
 
 class DitherProbe:
@@ -73,7 +78,7 @@ class DitherProbe:
     batch_invariant = True  # rows computed elementwise: a batch gives each row's numbers bit for bit
 
     def __init__(self, scales: Scales, *, dither: DitherParams | dict | None = None, u_start: float = 0.025,
-                 u_min: float = 0.005, memory_s: float = 0.0, excess: bool = False):
+                 u_min: float = 0.005, memory_s: float = 0.0, excess: bool = False, recovery: bool = False):
         _check("DitherProbe", "u_start", u_start, 0.0, 1.0)
         _check("DitherProbe", "u_min", u_min, 0.0, float(u_start))
         _check("DitherProbe", "memory_s", memory_s, 0.0, 60.0, lo_open=False)  # [s]; 0: no memory features
@@ -81,6 +86,9 @@ class DitherProbe:
         self.excess = check_bool("DitherProbe", "excess", excess)
         if self.excess and self.memory_s <= 0.0:
             raise ValueError("DitherProbe.excess needs the memory features (memory_s > 0)")
+        self.recovery = check_bool("DitherProbe", "recovery", recovery)
+        if self.recovery and (self.memory_s <= 0.0 or self.excess):
+            raise ValueError("DitherProbe.recovery needs the memory features (memory_s > 0), without excess")
         self.s = scales
         # The PI's measurement and output stages, with the level in place of its integrator.
         self._m = SensorlessPI(scales, dither=dither, windup={"u_min": float(u_min)},
@@ -106,6 +114,9 @@ class DitherProbe:
         st["since_slip"] = np.full(n, np.inf)  # [s] since the slip flag last rose
         st["u_slip"] = np.zeros(n)  # the level at the last slip (0: none yet)
         st["excess"] = np.zeros(n)  # the two-step excess torque over the torque
+        st["f_min"] = np.zeros(n)  # the force estimate's least since the slip flag last rose [N]
+        st["f_best"] = np.zeros(n)  # its largest since that least [N]
+        st["f_now"] = np.zeros(n)  # this step's force estimate, floored at 0 [N]
         return st
 
     def features(self, state) -> np.ndarray:
@@ -124,6 +135,11 @@ class DitherProbe:
                      np.where(seen, clip(np.log(u / np.where(seen, state["u_slip"], 1.0)), -5.0, 2.0), 0.0)]
         if self.excess:
             cols.append(state["excess"])
+        if self.recovery:
+            seen = (state["u_slip"] > 0.0) & (state["f_best"] > 0.0)
+            best = np.where(seen, state["f_best"], 1.0)
+            cols += [np.where(seen, clip(1.0 - state["f_min"] / best, 0.0, 1.0), 0.0),
+                     np.where(seen, clip(1.0 - state["f_now"] / best, 0.0, 1.0), 0.0)]
         return np.stack(cols, axis=1).astype(np.float32)
 
     def clear_of_peak(self, state, guard: float) -> np.ndarray:
@@ -160,7 +176,8 @@ class DitherProbe:
             excess = np.where(reset, 0.0, clip(ex2 / np.maximum(np.abs(x.applied), m.ramp.stop_nm), -2.0, 2.0))
         level = clip(st["u_i"], self.u_min, np.maximum(x.cap, self.u_min))  # the dither follows the level
         u, u_i, clean, d = m._output(x, st, level, mode, clean, k)
-        drift = np.where(x.full, m._drift_nm(st) / np.maximum(np.abs(x.applied), self.drift_floor_nm), 0.0)
+        drift_nm = m._drift_nm(st)
+        drift = np.where(x.full, drift_nm / np.maximum(np.abs(x.applied), self.drift_floor_nm), 0.0)
         slot = k % m.n_win
         rows = np.arange(u_i.size)
         lu = np.log(u_i)
@@ -171,6 +188,11 @@ class DitherProbe:
         steady = ~x.slipping & ~reset & (step_nm <= dither_step)
         noise = m.detector.next_noise(st["noise"], x.a, st["a_prev"], steady)
         rose = x.slipping & ~st["slipping"]
+        if self.recovery:  # the force's least since the slip and its largest since that least
+            f = np.maximum(x.f, 0.0)
+            lower = rose | (f < st["f_min"])
+            st.update(f_min=np.where(lower, f, st["f_min"]), f_now=f,
+                      f_best=np.where(lower, f, np.maximum(st["f_best"], f)))
         st.update(k=k + 1, u_i=u_i, u_prev=u, w_prev=x.w, f_prev=x.f, a_prev=x.a, t_load_prev=x.t_load,
                   clean=clean, dither=x.dither, slope=x.slope, noise=noise, cap=np.maximum(x.cap, 1e-9),
                   drift=drift, slipping=x.slipping, d=d, applied_prev=applied, level_change=level_change,
@@ -187,6 +209,21 @@ class DitherProbeMemory(DitherProbe):
 
     def __init__(self, scales: Scales, *, memory_s: float = 1.0, **kw):
         super().__init__(scales, memory_s=memory_s, **kw)
+
+
+class DitherProbeRecovery(DitherProbeMemory):
+    """:class:`DitherProbeMemory` with the recovery features (:data:`RECOVERY_FEATURES`), measurements of the
+    signal on which the sensorless PI's slip recovery leaves its braking mode: since the slip flag last
+    rose, the adhesion-force estimate's least ``F_min`` and its largest since that least ``F_best``;
+    ``force_rise = 1 - F_min / F_best``, how far the force has come back up from its least, and
+    ``force_fall = 1 - F / F_best``, how far it has fallen since (both in [0, 1]; 0 before any slip). A wheel
+    that slid past the peak and is brought back over it reads a rise (back up the falling side of the
+    curve) and then a fall (down its stable side). The registry base ``dither_probe_recovery``."""
+
+    name = "dither_probe_recovery"
+
+    def __init__(self, scales: Scales, **kw):
+        super().__init__(scales, recovery=True, **kw)
 
 
 class DitherProbeExcess(DitherProbeMemory):

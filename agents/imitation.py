@@ -89,7 +89,8 @@ def teacher_action(spec, base_action, level, teacher_torque, teacher_level, dt: 
     base = np.asarray(base_action, dtype=np.float64).reshape(-1)
     want = np.asarray(teacher_torque, dtype=np.float64).reshape(-1)
     safe = np.where(np.abs(base) > 1e-9, base, 1e-9)
-    res = (want / safe - 1.0) / spec.scale
+    rel = want / safe - 1.0
+    res = rel / (spec.scale if spec.brake_scale is None else np.where(rel < 0.0, spec.brake_scale, spec.scale))
     lvl = np.maximum(np.asarray(level, dtype=np.float64).reshape(-1), 1e-12)
     t_raw = np.asarray(teacher_level, dtype=np.float64).reshape(-1)
     climb = np.log(np.maximum(t_raw, 1e-12) / lvl) / (spec.climb_range * dt)

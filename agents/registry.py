@@ -76,6 +76,9 @@ BASES: dict[str, ControllerSpec] = {
     "dither_probe_excess": ControllerSpec("dither_probe_excess", "agents.dither_probe", "DitherProbeExcess", {},
                                           "the dither probe with memory features and the excess torque over the "
                                           "torque (the PI's start-ramp signal)"),
+    "dither_probe_recovery": ControllerSpec("dither_probe_recovery", "agents.dither_probe", "DitherProbeRecovery",
+                                            {}, "the dither probe with memory features and the force's rise and "
+                                            "fall since the last slip or slow runaway (the PI's recovery signals)"),
 }
 INFORMATION = ("sensorless", "ground_speed", "privileged")
 # Env options of a policy's training that the benchmark sets itself (its scenarios, preset and no early

@@ -9,7 +9,9 @@ explores by slipping the wheel. A residual policy instead corrects a base contro
 so its correction scales with the operating point on every rail, and an untrained policy (a_res = 0) is
 the base controller. The policy observes the env's observation and the base controller's action. A
 ``scale`` above 1 (up to 2) lets the correction reverse the torque, down to ``-(scale - 1) a_base``: a
-braking torque, as the sensorless PI's slip recovery applies.
+braking torque, as the sensorless PI's slip recovery applies. ``brake_scale`` gives the negative
+correction a scale of its own (the positive one keeps ``scale``): at 1.3, ``a_res = -1`` applies
+``-0.3 a_base``, the PI's braking cut, while a positive correction stays within ``scale``.
 
 A base controller with integral action on its own set-point (the sensorless PI regulates the adhesion
 slope to ``s*``) integrates any constant torque correction away: in steady state the residual can only
@@ -77,8 +79,8 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from agents._common import clip
 
-RESIDUAL_KEYS = ("base", "scale", "target_range", "features", "climb_range", "start_spread", "climb_guard",
-                 "guard_torque", "decision_period")
+RESIDUAL_KEYS = ("base", "scale", "brake_scale", "target_range", "features", "climb_range", "start_spread",
+                 "climb_guard", "guard_torque", "decision_period")
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,7 @@ class ResidualSpec:
 
     base: str
     scale: float = 0.5
+    brake_scale: float | None = None  # the correction's scale for a_res < 0 (None: ``scale``)
     target_range: float = 0.0  # log2 range of the set-point supervision (0: torque residual only)
     features: bool = False  # append the base's internal signals to the policy's observation
     climb_range: float = 0.0  # [1/s] largest rate of the integrator action (0: none)
@@ -100,6 +103,12 @@ class ResidualSpec:
         if not 0.0 < float(self.scale) <= 2.0:
             raise ValueError(f"residual scale must be in (0, 2] (above 1 the correction can reverse the torque), "
                              f"got {self.scale}")
+        if self.brake_scale is not None:
+            b = self.brake_scale
+            if isinstance(b, bool) or not isinstance(b, (int, float, np.integer, np.floating)) or not 0.0 < b <= 2.0:
+                raise ValueError(f"residual brake_scale must be in (0, 2] (the correction's scale below zero; "
+                                 f"above 1 a negative correction reverses the torque), got {b!r}")
+            object.__setattr__(self, "brake_scale", float(b))
         if not 0.0 <= float(self.target_range) <= 3.0:
             raise ValueError(f"residual target_range must be in [0, 3] (log2 of the set-point ratio), got "
                              f"{self.target_range}")
@@ -133,7 +142,7 @@ class ResidualSpec:
             raise ValueError(f"residual: unknown key(s) {unknown}; allowed: {', '.join(RESIDUAL_KEYS)}")
         if "base" not in d:
             raise ValueError("residual: 'base' (a controller name) is required")
-        return cls(base=str(d["base"]), scale=float(d.get("scale", 0.5)),
+        return cls(base=str(d["base"]), scale=float(d.get("scale", 0.5)), brake_scale=d.get("brake_scale"),
                    target_range=float(d.get("target_range", 0.0)), features=bool(d.get("features", False)),
                    climb_range=float(d.get("climb_range", 0.0)),
                    start_spread=float(d.get("start_spread", 0.0)),
@@ -164,10 +173,13 @@ class ResidualSpec:
             raise ValueError(f"residual features needs a base with features(state); {self.base!r} has none")
 
 
-def combine(base_action: np.ndarray, residual: np.ndarray, scale: float) -> np.ndarray:
-    """The applied action ``clip(a_base (1 + scale a_res), -1, 1)`` (arrays of shape (n, 1))."""
+def combine(base_action: np.ndarray, residual: np.ndarray, scale: float, brake_scale: float | None = None
+            ) -> np.ndarray:
+    """The applied action ``clip(a_base (1 + c a_res), -1, 1)`` (arrays of shape (n, 1)), ``c`` the
+    ``scale``, or ``brake_scale`` (if given) where ``a_res < 0``."""
     res = clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
-    return clip(np.asarray(base_action, dtype=np.float64) * (1.0 + scale * res), -1.0, 1.0).astype(np.float32)
+    c = scale if brake_scale is None else np.where(res < 0.0, brake_scale, scale)
+    return clip(np.asarray(base_action, dtype=np.float64) * (1.0 + c * res), -1.0, 1.0).astype(np.float32)
 
 
 def augment(obs: np.ndarray, base_action: np.ndarray, features: np.ndarray | None = None) -> np.ndarray:
@@ -213,7 +225,7 @@ class _Composition:
         torque = res[:, :1]
         if self.spec.guard_torque:
             torque = np.where(clear[:, None], torque, np.minimum(torque, 0.0))
-        return combine(base_action, torque, self.spec.scale)
+        return combine(base_action, torque, self.spec.scale, self.spec.brake_scale)
 
     def extra_dims(self, n_env: int) -> int:
         if not self.spec.features:

@@ -305,3 +305,59 @@ def test_the_excess_feature_shows_the_softening_before_the_slip_flag():
         DitherProbe.from_env(env, excess=True)
     with pytest.raises(ValueError, match="excess must be True or False"):
         DitherProbe.from_env(env, memory_s=1.0, excess=1)
+
+
+def test_the_recovery_features_read_the_force_back_up_and_over_the_peak():
+    """``dither_probe_recovery``: the first nine features and the actions are the memory probe's. A wheel
+    driven at 0.3 of the torque limit slides when the rail turns very low (5 s); braking then brings it
+    back. Against a plain-loop reference on the observation's force estimate (its least since the slip
+    flag's last rise and its largest since that least), the features are exact at every step; the force's
+    rise from its least is past half its best when the true creepage comes back under the peak's, and the
+    fall after the best is what the force has lost since."""
+    from agents._common import ADHESION
+    from agents.dither_probe import RECOVERY_FEATURES, DitherProbeMemory, DitherProbeRecovery
+    from agents.registry import make_controller
+
+    env = make_env("dry_to_very_low")
+    probe = make_controller("dither_probe_recovery", env)
+    memory = DitherProbeMemory.from_env(env)
+    assert isinstance(probe, DitherProbeRecovery) and probe.memory_s == 1.0
+    obs, _ = env.reset(seed=0)
+    st = st_m = None
+    rows, ref, creep, k_brake = [], [], [], None
+    f_min = f_best = 0.0
+    for k in range(900):
+        a, st = probe.predict(obs[None], state=st, episode_start=np.array([k == 0]))
+        a_m, st_m = memory.predict(obs[None], state=st_m, episode_start=np.array([k == 0]))
+        assert a[0, 0] == a_m[0, 0]
+        f, f_m = probe.features(st)[0], memory.features(st_m)[0]
+        np.testing.assert_array_equal(f[:9], f_m)
+        rows.append(f)
+        force = max(float(obs[-1, ADHESION] if obs.ndim == 2 else obs[ADHESION]) * probe.s.f_n, 0.0)
+        if k > 0 and f[RECOVERY_FEATURES.index("slipping")] and not rows[-2][RECOVERY_FEATURES.index("slipping")]:
+            f_min = f_best = force  # the flag rose: the reference's memory starts again
+        elif force < f_min:
+            f_min = f_best = force
+        else:
+            f_best = max(f_best, force)
+        seen = st["u_slip"][0] > 0.0 and f_best > 0.0
+        ref.append((1.0 - f_min / f_best, 1.0 - force / f_best) if seen else (0.0, 0.0))
+        if k_brake is None and k > 505 and st["slipping"][0]:
+            k_brake = k + 30  # brake 0.3 s after the slip
+        u = 0.3 if k_brake is None or k < k_brake else -0.02
+        obs, _, terminated, truncated, info = env.step(np.array([u], np.float32))
+        creep.append((info["creepage"], info["peak_creepage"]))
+        assert not (terminated or truncated)
+    f, ref, creep = np.array(rows), np.clip(np.array(ref), 0.0, 1.0), np.array(creep)
+    assert f.shape == (900, len(RECOVERY_FEATURES))
+    rise, fall = f[:, RECOVERY_FEATURES.index("force_rise")], f[:, RECOVERY_FEATURES.index("force_fall")]
+    np.testing.assert_allclose(np.c_[rise, fall], ref, atol=1e-5)
+    assert np.all(rise[:500] == 0.0) and np.all(fall[:500] == 0.0)  # no slip on dry rail at 0.3
+    assert k_brake is not None
+    back = k_brake + int(np.argmax(creep[k_brake:, 0] < creep[k_brake:, 1]))
+    assert creep[back - 1, 0] >= creep[back - 1, 1] and back < 900  # the wheel came back over the peak
+    assert rise[back] > 0.5 and np.all((0.0 <= fall) & (fall <= 1.0))
+    with pytest.raises(ValueError, match="recovery needs the memory features"):
+        DitherProbe.from_env(env, recovery=True)
+    with pytest.raises(ValueError, match="recovery must be True or False"):
+        DitherProbe.from_env(env, memory_s=1.0, recovery="yes")

@@ -51,6 +51,12 @@ def test_a_braking_teacher_is_reached_with_a_reversing_correction_and_a_held_lev
     np.testing.assert_array_equal(act[:, 1], [-1.0, -1.0])
     act, _ = imitation.teacher_action(SPEC, base, level, brake, brake, DT, hold_level=True)
     np.testing.assert_array_equal(act[:, 0], [-1.0, -1.0])  # at scale 0.25 the torque cannot reverse
+    # brake_scale 1.3: the negative correction alone reaches the braking torque, the positive one keeps 0.25
+    asym = ResidualSpec(base="dither_probe", scale=0.25, brake_scale=1.3, climb_range=20.0, features=True)
+    want = np.array([-0.3 * base[0], 1.2 * base[1]])
+    act, clipped = imitation.teacher_action(asym, base, level, want, want, DT, hold_level=True)
+    np.testing.assert_allclose(combine(base[:, None], act[:, :1], 0.25, 1.3)[:, 0], want, rtol=1e-6)
+    np.testing.assert_allclose(act[:, 0], [-1.0, 0.8], rtol=1e-6)
     with pytest.raises(ValueError, match="scale"):
         ResidualSpec(base="dither_probe", scale=2.5)
 

@@ -61,3 +61,27 @@ def test_the_shield_alone_holds_no_torque_a_constant_climb_slides_as_no_control_
     shielded = rows["climb 1 always"]
     assert shielded["time_past_peak_frac"] > 0.3 and shielded["time_past_peak_frac"] > \
         5 * rows["sensorless PI"]["time_past_peak_frac"]
+
+
+def test_the_recovery_rule_cuts_after_a_slip_until_the_force_reads_the_wheel_back_over_the_peak():
+    """Rows (env columns, then the recovery features): no slip yet (the slope rule), the flag up, a recent
+    slip with the force still falling or only risen (cut), one with the force risen and fallen again (hold
+    the level), an old slip (the slope rule again)."""
+    from agents.dither_probe import RECOVERY_FEATURES
+    from agents.probe_rules import RecoveryRule
+
+    rows = [  # slope, slipping, slip_memory, force_rise, force_fall
+        (3.0, 0.0, 0.0, 0.0, 0.0), (3.0, 1.0, 1.0, 0.0, 0.0), (3.0, 0.0, 0.8, 0.1, 0.0),
+        (3.0, 0.0, 0.8, 0.6, 0.01), (1.0, 0.0, 0.8, 0.6, 0.2), (1.0, 0.0, 0.2, 0.6, 0.0)]
+    names = ("slope_over_target", "slipping", "slip_memory", "force_rise", "force_fall")
+    feats = np.zeros((len(rows), len(RECOVERY_FEATURES)))
+    for j, name in enumerate(names):
+        feats[:, RECOVERY_FEATURES.index(name)] = [r[j] for r in rows]
+    obs = np.concatenate([np.full((len(rows), 5), 9.0), feats], axis=1)
+    a, _ = RecoveryRule(0.05, 2.0).predict(obs)
+    np.testing.assert_allclose(a, [[0, 0.05], [-1, -1], [-1, -1], [-1, -1], [0, 0], [0, -0.05]], rtol=1e-6)
+    for bad in ({"rise": 0.0}, {"fall": 1.5}, {"window": -1.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            RecoveryRule(0.05, **bad)
+    with pytest.raises(SystemExit):
+        main(["--brake-scale", "3"])

@@ -19,6 +19,25 @@ def test_combine_is_multiplicative_and_clipped():
         ResidualPolicy(NoControl(), None, 2.5)
 
 
+def test_brake_scale_scales_the_negative_correction_only_and_can_reverse_the_torque():
+    """``brake_scale``: a negative correction at its own scale (above 1 it brakes: 1.3 at -1 is -0.3 x the
+    base action), a positive one at ``scale``; through the composition as through ``combine``; refused by
+    name outside (0, 2]."""
+    from agents.residual import ResidualSpec, _Composition
+
+    base = np.array([[0.5], [0.5], [0.5], [-0.2]])
+    res = np.array([[1.0], [-1.0], [-0.5], [-1.0]])
+    np.testing.assert_allclose(combine(base, res, 0.25, 1.3)[:, 0], [0.625, -0.15, 0.175, 0.06], rtol=1e-6)
+    np.testing.assert_array_equal(combine(base, res, 0.25, None), combine(base, res, 0.25))
+    spec = ResidualSpec.from_dict({"base": "no_control", "scale": 0.25, "brake_scale": 1.3})
+    assert spec.brake_scale == 1.3 and ResidualSpec.from_dict({"base": "no_control"}).brake_scale is None
+    comp = _Composition(NoControl(), spec)
+    np.testing.assert_array_equal(comp.act(base, res, {}), combine(base, res, 0.25, 1.3))
+    for bad in (0.0, 2.5, True, "1"):
+        with pytest.raises(ValueError, match="brake_scale must be in"):
+            ResidualSpec.from_dict({"base": "no_control", "brake_scale": bad})
+
+
 class _Constant:
     """A stand-in policy with a fixed residual; records what it saw."""
 
