@@ -90,7 +90,6 @@ class ResidualSpec:
 
     base: str
     scale: float = 0.5
-    brake_scale: float | None = None  # the correction's scale for a_res < 0 (None: ``scale``)
     target_range: float = 0.0  # log2 range of the set-point supervision (0: torque residual only)
     features: bool = False  # append the base's internal signals to the policy's observation
     climb_range: float = 0.0  # [1/s] largest rate of the integrator action (0: none)
@@ -98,6 +97,7 @@ class ResidualSpec:
     climb_guard: float = 0.0  # a positive climb only where the slope estimate > climb_guard x s*_0 (0: off)
     guard_torque: bool = False  # the shield also holds a positive torque correction to zero there
     decision_period: int = 1  # env steps per policy decision: the policy's action is held that many steps
+    brake_scale: float | None = None  # the correction's scale for a_res < 0 (None: ``scale``)
 
     def __post_init__(self) -> None:
         if not 0.0 < float(self.scale) <= 2.0:
