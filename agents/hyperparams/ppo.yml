@@ -219,6 +219,9 @@ railgym/ReAdhesion-v0:scratch_budget:
 # does). Five seeds held out: 0.677 across the seeds, IQM 0.748, at 6.9 % of the time past the peak
 # (without the shield 0.642 at 15.6 %, two of five seeds conservative; with only the climb shielded 0.760,
 # IQM 0.761, at 6.0 %). Seed 1's 1.8M checkpoint, the best on validation (0.846 / 1.93 %), is rl_scratch.
+# On the probe with the recovery features (base dither_probe_recovery, five seeds): 0.659 at 5.6 %; with
+# the exploration std annealed to 0.135 as well, 0.741 at 16.8 %; at past-peak weights 3 / 2 0.765 at 8.9 %,
+# at 2 / 1.5 0.793 at 13.0 %: a lighter weight buys utilisation with time past the peak.
 railgym/ReAdhesion-v0:scratch_shielded:
   <<: *scratch_probe
   n_timesteps: !!float 2e6
