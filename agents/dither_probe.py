@@ -116,13 +116,12 @@ class DitherProbe:
         st["excess"] = np.zeros(n)  # the two-step excess torque over the torque
         st["f_min"] = np.zeros(n)  # the force estimate's least since the slip flag last rose [N]
         st["f_best"] = np.zeros(n)  # its largest since that least [N]
-        st["f_now"] = np.zeros(n)  # this step's force estimate, floored at 0 [N]
         return st
 
     def features(self, state) -> np.ndarray:
         """The measurement's signals, ``(n, 7)`` (:data:`FEATURES`; with ``memory_s`` > 0 ``(n, 9)``,
-        :data:`MEMORY_FEATURES`; with ``excess`` too ``(n, 10)``, :data:`EXCESS_FEATURES`; see the module
-        docstring)."""
+        :data:`MEMORY_FEATURES`; with ``excess`` too ``(n, 10)``, :data:`EXCESS_FEATURES`; with ``recovery``
+        instead ``(n, 11)``, :data:`RECOVERY_FEATURES`; see the module docstring)."""
         s0 = self._m.slope.target
         u = np.maximum(state["u_i"], 1e-9)
         level = np.log(u / np.maximum(state["cap"], 1e-9))
@@ -139,7 +138,7 @@ class DitherProbe:
             seen = (state["u_slip"] > 0.0) & (state["f_best"] > 0.0)
             best = np.where(seen, state["f_best"], 1.0)
             cols += [np.where(seen, clip(1.0 - state["f_min"] / best, 0.0, 1.0), 0.0),
-                     np.where(seen, clip(1.0 - state["f_now"] / best, 0.0, 1.0), 0.0)]
+                     np.where(seen, clip(1.0 - np.maximum(state["f_prev"], 0.0) / best, 0.0, 1.0), 0.0)]
         return np.stack(cols, axis=1).astype(np.float32)
 
     def clear_of_peak(self, state, guard: float) -> np.ndarray:
@@ -191,7 +190,7 @@ class DitherProbe:
         if self.recovery:  # the force's least since the slip and its largest since that least
             f = np.maximum(x.f, 0.0)
             lower = rose | (f < st["f_min"])
-            st.update(f_min=np.where(lower, f, st["f_min"]), f_now=f,
+            st.update(f_min=np.where(lower, f, st["f_min"]),
                       f_best=np.where(lower, f, np.maximum(st["f_best"], f)))
         st.update(k=k + 1, u_i=u_i, u_prev=u, w_prev=x.w, f_prev=x.f, a_prev=x.a, t_load_prev=x.t_load,
                   clean=clean, dither=x.dither, slope=x.slope, noise=noise, cap=np.maximum(x.cap, 1e-9),

@@ -86,11 +86,13 @@ def teacher_action(spec, base_action, level, teacher_torque, teacher_level, dt: 
         hold the base's level (climb 0) and leave the braking to the torque correction, instead of driving
         the level down at the largest rate.
     """
+    from agents.residual import correction_scale
+
     base = np.asarray(base_action, dtype=np.float64).reshape(-1)
     want = np.asarray(teacher_torque, dtype=np.float64).reshape(-1)
     safe = np.where(np.abs(base) > 1e-9, base, 1e-9)
     rel = want / safe - 1.0
-    res = rel / (spec.scale if spec.brake_scale is None else np.where(rel < 0.0, spec.brake_scale, spec.scale))
+    res = rel / correction_scale(rel, spec.scale, spec.brake_scale)
     lvl = np.maximum(np.asarray(level, dtype=np.float64).reshape(-1), 1e-12)
     t_raw = np.asarray(teacher_level, dtype=np.float64).reshape(-1)
     climb = np.log(np.maximum(t_raw, 1e-12) / lvl) / (spec.climb_range * dt)

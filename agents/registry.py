@@ -78,7 +78,7 @@ BASES: dict[str, ControllerSpec] = {
                                           "torque (the PI's start-ramp signal)"),
     "dither_probe_recovery": ControllerSpec("dither_probe_recovery", "agents.dither_probe", "DitherProbeRecovery",
                                             {}, "the dither probe with memory features and the force's rise and "
-                                            "fall since the last slip or slow runaway (the PI's recovery signals)"),
+                                            "fall since the last slip (the PI's recovery signals)"),
 }
 INFORMATION = ("sensorless", "ground_speed", "privileged")
 # Env options of a policy's training that the benchmark sets itself (its scenarios, preset and no early

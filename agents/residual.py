@@ -173,12 +173,18 @@ class ResidualSpec:
             raise ValueError(f"residual features needs a base with features(state); {self.base!r} has none")
 
 
+def correction_scale(res, scale: float, brake_scale: float | None = None):
+    """The torque correction's scale for each ``res``: ``scale``, or ``brake_scale`` (if given) where
+    ``res < 0``."""
+    return scale if brake_scale is None else np.where(np.asarray(res) < 0.0, brake_scale, scale)
+
+
 def combine(base_action: np.ndarray, residual: np.ndarray, scale: float, brake_scale: float | None = None
             ) -> np.ndarray:
     """The applied action ``clip(a_base (1 + c a_res), -1, 1)`` (arrays of shape (n, 1)), ``c`` the
-    ``scale``, or ``brake_scale`` (if given) where ``a_res < 0``."""
+    :func:`correction_scale`."""
     res = clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
-    c = scale if brake_scale is None else np.where(res < 0.0, brake_scale, scale)
+    c = correction_scale(res, scale, brake_scale)
     return clip(np.asarray(base_action, dtype=np.float64) * (1.0 + c * res), -1.0, 1.0).astype(np.float32)
 
 
